@@ -1,29 +1,15 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-# One test program per header under test; all share the scene loaders and the brute-force oracle.
-set(BOXWOOD_CPP_TESTS
-    test_math
-    test_triangle
-    test_thread_pool
-    test_binned_sah
-    test_sweep_sah
-    test_traverse
-    test_input
-    test_metrics
-    test_overlap
-    test_optimizers
-    test_shared_scenes
-    test_morton_sort
-    test_lbvh
-    test_ploc)
-foreach(name IN LISTS BOXWOOD_CPP_TESTS)
-    if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${name}.cpp)
-        add_executable(${name} ${name}.cpp)
-        target_link_libraries(${name} PRIVATE boxwood::boxwood boxwood_dev_flags GTest::gtest_main)
-        target_compile_definitions(${name} PRIVATE BOXWOOD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-        gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
-    endif()
+# One test program per header under test (every tests/cpp/test_*.cpp); all share the scene loaders and
+# the brute-force oracle.
+file(GLOB BOXWOOD_CPP_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
+foreach(source IN LISTS BOXWOOD_CPP_TEST_SOURCES)
+    get_filename_component(name ${source} NAME_WE)
+    add_executable(${name} ${source})
+    target_link_libraries(${name} PRIVATE boxwood::boxwood boxwood_dev_flags GTest::gtest_main)
+    target_compile_definitions(${name} PRIVATE BOXWOOD_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endforeach()
 
 # The library is usable both ways the issue promises: add_subdirectory and an installed find_package.
