@@ -1,12 +1,13 @@
 # Sourced by demo.sh and test.sh: installs what boxwood needs on a fresh Debian machine, idempotently.
-#   Debian: a C++20 compiler, CMake, Ninja, GoogleTest.   PyPI (into .venv): build and runtime deps.
+#   Debian: a C++20 compiler, CMake, Ninja, GoogleTest, Embree 3 (the benchmark peer; not needed by the library).
+#   PyPI (into .venv): scripts/requirements.txt (build, runtime, test and benchmark deps).
 # Then builds and installs the Python package into .venv (incremental: the CMake build dir is kept).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 
 need=()
-for pkg in g++ cmake ninja-build libgtest-dev python3-venv; do
+for pkg in g++ cmake ninja-build libgtest-dev python3-venv libembree-dev; do
     dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
 if [ ${#need[@]} -gt 0 ]; then
@@ -23,8 +24,7 @@ if [ ! -x .venv/bin/python ]; then
 fi
 VPY="$ROOT/.venv/bin/python"
 "$VPY" -m pip install -q --upgrade pip >/dev/null
-"$VPY" -m pip install -q "scikit-build-core>=0.10" "nanobind>=2.4" "numpy>=1.24" "trimesh>=4.0" \
-    "pillow>=9.0" "tqdm>=4.60" "pytest>=7"
+"$VPY" -m pip install -q -r scripts/requirements.txt
 echo "setup: building the Python package"
 "$VPY" -m pip install -q --no-build-isolation --no-deps .
 export PATH="$ROOT/.venv/bin:$PATH"
