@@ -69,7 +69,13 @@ def _parser() -> argparse.ArgumentParser:
     draw = commands.add_parser("render", help="render a shaded picture through the BVH to a PNG file")
     common(draw)
     draw.add_argument("-o", "--output", required=True, metavar="PNG", help="output file")
-    draw.add_argument("--mode", choices=render.MODES, default="ao", help="ambient occlusion or normals")
+    draw.add_argument("--mode", choices=render.MODES, default="ao",
+                      help="ambient occlusion, normals, or a heatmap of traversal cost per ray")
+    draw.add_argument("--heatmap", action="store_const", const="heatmap", dest="mode",
+                      help="same as --mode heatmap: colour each pixel by the BVH nodes its ray visited")
+    draw.add_argument("--heatmap-cost", choices=render.HEATMAP_COSTS, default="nodes",
+                      help="what the heatmap counts: nodes visited (default) or triangles tested")
+    draw.add_argument("--builder", default=None, help="BVH builder (default: the balanced preset), to compare trees")
     draw.add_argument("--samples", type=_positive, default=8, help="occlusion rays per pixel (ao mode)")
     draw.add_argument("--eye", type=float, nargs=3, metavar=("X", "Y", "Z"),
                       help="camera position (default: the benchmark protocol's camera, outside the box)")
@@ -442,10 +448,10 @@ def _cpu_simd() -> str:
 def _render(args: argparse.Namespace) -> int:
     name, vertices, faces = _load(args.mesh)
     start = time.perf_counter()
-    bvh = _bvh_class()(vertices, faces, threads=args.threads)
+    bvh = _bvh_class()(vertices, faces, args.builder, threads=args.threads)
     image = render.render(
         bvh, vertices, faces, args.width, args.height, mode=args.mode, samples=args.samples, threads=args.threads,
-        eye=args.eye, target=args.target, fov_deg=args.fov,
+        eye=args.eye, target=args.target, fov_deg=args.fov, heatmap_cost=args.heatmap_cost,
     )
     render.save_png(image, args.output)
     print(f"{name}: {len(faces):,} triangles, {args.width}x{args.height} {args.mode} -> {args.output} "
