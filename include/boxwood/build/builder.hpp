@@ -3,38 +3,46 @@
 //
 // A BuildRecipe names one builder and at most one optimizer and carries every one's Config, so a caller
 // can tune any knob and then switch builders without losing the settings. Builders that make leaves of
-// one primitive (LBVH, PLOC) are followed by the SAH leaf collapse, so every recipe yields leaves that the
-// SAH decided.
+// one primitive (LBVH, HLBVH, PLOC) are followed by the SAH leaf collapse, so every recipe yields leaves
+// that the SAH decided. The spatial split builder needs the triangles (it clips them), so only
+// build_mesh_bvh (mesh_bvh.hpp) runs it; build_bvh over boxes refuses it.
 #include <array>
 #include <optional>
 #include <span>
+#include <stdexcept>
 #include <string>
 #include <string_view>
 
 #include "boxwood/build/binned_sah.hpp"
 #include "boxwood/build/collapse.hpp"
+#include "boxwood/build/hlbvh.hpp"
 #include "boxwood/build/lbvh.hpp"
 #include "boxwood/build/ploc.hpp"
 #include "boxwood/build/reinsertion.hpp"
+#include "boxwood/build/spatial_split.hpp"
 #include "boxwood/build/sweep_sah.hpp"
+#include "boxwood/build/treelet.hpp"
 #include "boxwood/bvh.hpp"
 #include "boxwood/parallel/thread_pool.hpp"
 
 namespace boxwood {
 
-enum class BuilderKind { binned_sah, sweep_sah, lbvh, ploc };
-enum class OptimizerKind { none, reinsertion };
+enum class BuilderKind { binned_sah, sweep_sah, lbvh, ploc, spatial_split, hlbvh };
+enum class OptimizerKind { none, reinsertion, treelet };
 enum class Quality { fast, balanced, high };
 
-inline constexpr std::array<std::pair<BuilderKind, std::string_view>, 4> builder_names{{
+inline constexpr std::array<std::pair<BuilderKind, std::string_view>, 6> builder_names{{
     {BuilderKind::binned_sah, "binned_sah"},
     {BuilderKind::sweep_sah, "sweep_sah"},
     {BuilderKind::lbvh, "lbvh"},
     {BuilderKind::ploc, "ploc"},
+    {BuilderKind::spatial_split, "spatial_split"},
+    {BuilderKind::hlbvh, "hlbvh"},
 }};
-inline constexpr std::array<std::pair<OptimizerKind, std::string_view>, 2> optimizer_names{{
+inline constexpr std::array<std::pair<OptimizerKind, std::string_view>, 3> optimizer_names{{
     {OptimizerKind::none, "none"},
     {OptimizerKind::reinsertion, "reinsertion"},
+    {OptimizerKind::treelet, "treelet"},
 }};
 
 inline constexpr std::array<std::pair<Quality, std::string_view>, 3> quality_names{{
@@ -77,8 +85,12 @@ struct BuildRecipe {
     typename SweepSahBuilder<T>::Config sweep_sah{};
     typename LbvhBuilder<T>::Config lbvh{};
     typename PlocBuilder<T>::Config ploc{};
-    CollapseConfig collapse{};  // after lbvh and ploc
+    typename SpatialSplitBuilder<T>::Config spatial_split{};
+    typename HlbvhBuilder<T>::Config hlbvh{};
+    CollapseConfig collapse{};  // after lbvh, hlbvh and ploc, and after the treelet optimizer
     typename ReinsertionOptimizer<T>::Config reinsertion{};
+    // Treelet restructuring; its own collapse field is ignored here: `collapse` above applies.
+    typename TreeletOptimizer<T>::Config treelet{};
 
     BuildRecipe() = default;
     // A binned SAH build with these settings (the default builder's Config is the common case).
@@ -103,7 +115,31 @@ template <class T>
     return r;
 }
 
-// Builds over the primitives' boxes as the recipe says.
+namespace detail {
+// Whether the builder leaves one primitive per leaf for the SAH leaf collapse to decide.
+[[nodiscard]] constexpr bool needs_collapse(BuilderKind k) {
+    return k == BuilderKind::lbvh || k == BuilderKind::hlbvh || k == BuilderKind::ploc;
+}
+
+// The recipe's steps after the builder: the leaf collapse where the builder needs it, then the optimizer.
+// The treelet optimizer ends with the collapse itself and works best on one-primitive leaves (Karras &
+// Aila restructure before collapsing), so it takes such a builder's tree uncollapsed.
+template <class T>
+[[nodiscard]] BinaryBvh<T> finish_recipe(BinaryBvh<T> bvh, const BuildRecipe<T>& recipe, ThreadPool* pool) {
+    if (recipe.optimizer == OptimizerKind::treelet) {
+        typename TreeletOptimizer<T>::Config treelet = recipe.treelet;
+        treelet.collapse = recipe.collapse;
+        return TreeletOptimizer<T>::optimize(bvh, treelet, pool);
+    }
+    if (needs_collapse(recipe.builder)) bvh = collapse_leaves(bvh, recipe.collapse, pool);
+    if (recipe.optimizer == OptimizerKind::reinsertion)
+        bvh = ReinsertionOptimizer<T>::optimize(bvh, recipe.reinsertion, pool);
+    return bvh;
+}
+}  // namespace detail
+
+// Builds over the primitives' boxes as the recipe says. Every builder but spatial_split (which needs
+// triangles: build_mesh_bvh runs it) is available here.
 template <class T>
 [[nodiscard]] BinaryBvh<T> build_bvh(std::span<const Aabb<T>> boxes, const BuildRecipe<T>& recipe,
                                      ThreadPool* pool = nullptr) {
@@ -111,12 +147,13 @@ template <class T>
     switch (recipe.builder) {
         case BuilderKind::binned_sah: bvh = BinnedSahBuilder<T>::build(boxes, recipe.binned_sah, pool); break;
         case BuilderKind::sweep_sah: bvh = SweepSahBuilder<T>::build(boxes, recipe.sweep_sah, pool); break;
-        case BuilderKind::lbvh: bvh = collapse_leaves(LbvhBuilder<T>::build(boxes, recipe.lbvh, pool), recipe.collapse, pool); break;
-        case BuilderKind::ploc: bvh = collapse_leaves(PlocBuilder<T>::build(boxes, recipe.ploc, pool), recipe.collapse, pool); break;
+        case BuilderKind::lbvh: bvh = LbvhBuilder<T>::build(boxes, recipe.lbvh, pool); break;
+        case BuilderKind::ploc: bvh = PlocBuilder<T>::build(boxes, recipe.ploc, pool); break;
+        case BuilderKind::hlbvh: bvh = HlbvhBuilder<T>::build(boxes, recipe.hlbvh, pool); break;
+        case BuilderKind::spatial_split:
+            throw std::invalid_argument("builder spatial_split needs triangles: use build_mesh_bvh");
     }
-    if (recipe.optimizer == OptimizerKind::reinsertion)
-        bvh = ReinsertionOptimizer<T>::optimize(bvh, recipe.reinsertion, pool);
-    return bvh;
+    return detail::finish_recipe(std::move(bvh), recipe, pool);
 }
 
 }  // namespace boxwood
