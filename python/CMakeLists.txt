@@ -4,7 +4,9 @@ execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
                 OUTPUT_STRIP_TRAILING_WHITESPACE OUTPUT_VARIABLE nanobind_ROOT)
 find_package(nanobind CONFIG REQUIRED)
 
-nanobind_add_module(_core NB_STATIC src/core.cpp)
+# One source per capability (see src/common.hpp); float and double trees compile in parallel.
+nanobind_add_module(_core NB_STATIC src/core.cpp src/threads.cpp src/mesh_bvh_f32.cpp src/mesh_bvh_f64.cpp
+                    src/serialize.cpp)
 target_link_libraries(_core PRIVATE boxwood::boxwood)
 # A source install is tuned for the machine it is built on; portable wheels are a later issue's work.
 option(BOXWOOD_NATIVE "Compile the extension for the building machine's CPU (-march=native)" ON)

@@ -1,5 +1,6 @@
 # Sourced by demo.sh and test.sh: installs what boxwood needs on a fresh Debian machine, idempotently.
-#   Debian: a C++20 compiler, CMake, Ninja, GoogleTest, Embree 3 (the benchmark peer; not needed by the library).
+#   Debian: a C++20 compiler, CMake, Ninja, GoogleTest, Embree 3 (the benchmark peer; not needed by the library),
+#   libusb (which the open3d wheel loads).
 #   PyPI (into .venv): scripts/requirements.txt (build, runtime, test and benchmark deps).
 # Then builds and installs the Python package into .venv (incremental: the CMake build dir is kept).
 set -euo pipefail
@@ -7,7 +8,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 
 need=()
-for pkg in g++ cmake ninja-build libgtest-dev python3-venv libembree-dev; do
+for pkg in g++ cmake ninja-build libgtest-dev python3-venv libembree-dev libusb-1.0-0; do
     dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
 done
 if [ ${#need[@]} -gt 0 ]; then

@@ -1,10 +1,14 @@
 """boxwood: bounding volume hierarchies for ray tracing and geometry queries.
 
     import boxwood
-    bvh = boxwood.BVH(vertices, faces)        # (N,3) float, (M,3) int
-    hits = bvh.intersect(origins, directions) # hits.t, hits.prim_id, hits.u, hits.v
+    bvh = boxwood.BVH(vertices, faces)        # (N,3) float, (M,3) int; or BVH.from_trimesh / from_open3d
+    hits = bvh.intersect(origins, directions) # hits.t, hits.prim_id, hits.u, hits.v (inf / -1 on a miss)
+    bvh.save("mesh.bvh"); bvh = boxwood.load("mesh.bvh")
+    with boxwood.threads(4): ...              # or boxwood.set_num_threads(4), threads= on any call
 """
-from .bvh import BUILDERS, BVH, OPTIMIZERS, QUALITIES, Hits
+from .bvh import BUILDERS, BVH, OPTIMIZERS, QUALITIES, Hit, Hits, load
+from .threads import get_num_threads, set_num_threads, threads
 
-__all__ = ["BVH", "Hits", "BUILDERS", "OPTIMIZERS", "QUALITIES", "__version__"]
+__all__ = ["BVH", "Hit", "Hits", "BUILDERS", "OPTIMIZERS", "QUALITIES", "load", "get_num_threads",
+           "set_num_threads", "threads", "__version__"]
 __version__ = "0.1.0"

@@ -1,47 +1,100 @@
-"""The BVH over a triangle mesh, and the result type of ray queries."""
+"""The BVH over a triangle mesh, the result type of ray queries, and BVH files."""
 from __future__ import annotations
+
+import json
+import os
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from . import _core
 
-__all__ = ["BVH", "Hits", "BUILDERS", "OPTIMIZERS", "QUALITIES"]
+__all__ = ["BVH", "Hit", "Hits", "BUILDERS", "OPTIMIZERS", "QUALITIES", "load"]
+
+_HIT_FIELDS = ("t", "prim_id", "u", "v", "point", "normal", "nodes_visited", "prims_tested")
+
+
+class Hit(NamedTuple):
+    """One ray's closest hit (``hits[i]``): scalars; ``point`` and ``normal`` are (3,) arrays or None."""
+
+    t: float
+    prim_id: int
+    u: float
+    v: float
+    point: np.ndarray | None = None
+    normal: np.ndarray | None = None
 
 
 class Hits:
-    """Closest hits of a batch of rays: one entry per ray.
+    """Closest hits of a batch of n rays: one entry per ray, as NumPy arrays.
 
-    Attributes (numpy arrays of shape (n,)):
-        t: float32 hit distance in units of the ray direction's length; ``inf`` on a miss.
-        prim_id: int32 index into ``faces`` of the triangle hit; ``-1`` on a miss.
-        u, v: float32 barycentrics of the hit point P = (1-u-v) V[f0] + u V[f1] + v V[f2]; 0 on a miss.
-        nodes_visited, prims_tested: uint32 per-ray work counters, only when asked for with ``stats=True``.
+    Attributes:
+        t: (n,) hit distance in units of the ray direction's length, in the BVH's dtype (float32 or float64);
+            ``inf`` on a miss.
+        prim_id: (n,) int32 index into ``faces`` of the triangle hit; ``-1`` on a miss.
+        u, v: (n,) barycentrics of the hit point P = (1-u-v) V[f0] + u V[f1] + v V[f2], BVH dtype; 0 on a miss.
+        point: (n, 3) hit points origin + t * direction (BVH dtype, NaN on a miss), or None unless asked for
+            with ``want_point=True``.
+        normal: (n, 3) unit geometric normals of the triangles hit, (V[f1]-V[f0]) x (V[f2]-V[f0]) normalised
+            (so they follow the faces' winding, not the ray), NaN on a miss; None unless ``want_normal=True``.
+        nodes_visited, prims_tested: (n,) uint32 per-ray work counters, None unless ``stats=True``.
+
+    ``len(hits)`` is n; ``hits[i]`` is one :class:`Hit`; ``hits[a:b]``, ``hits[mask]`` and ``hits[indices]``
+    are a Hits of those rays (NumPy indexing rules: slices are views); ``hits.to_dict()`` maps each present
+    field's name to its array.
     """
 
-    __slots__ = ("t", "prim_id", "u", "v", "nodes_visited", "prims_tested")
+    __slots__ = _HIT_FIELDS
 
-    def __init__(self, t, prim_id, u, v, nodes_visited=None, prims_tested=None):
+    def __init__(self, t, prim_id, u, v, point=None, normal=None, nodes_visited=None, prims_tested=None):
         self.t, self.prim_id, self.u, self.v = t, prim_id, u, v
+        self.point, self.normal = point, normal
         self.nodes_visited, self.prims_tested = nodes_visited, prims_tested
 
     @property
     def hit(self) -> np.ndarray:
-        """Boolean mask of the rays that hit something."""
+        """(n,) bool mask of the rays that hit something."""
         return self.prim_id >= 0
 
     def __len__(self) -> int:
         return len(self.t)
 
-    def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.__slots__ if getattr(self, k) is not None}
+    def __getitem__(self, key) -> Hit | Hits:
+        if isinstance(key, (int, np.integer)):
+            return Hit(self.t[key].item(), int(self.prim_id[key]), self.u[key].item(), self.v[key].item(),
+                       None if self.point is None else self.point[key],
+                       None if self.normal is None else self.normal[key])
+        return Hits(*(None if getattr(self, k) is None else getattr(self, k)[key] for k in _HIT_FIELDS))
+
+    def to_dict(self) -> dict[str, np.ndarray]:
+        """{field name: array} for every field present (t, prim_id, u, v always; the rest when asked for)."""
+        return {k: getattr(self, k) for k in _HIT_FIELDS if getattr(self, k) is not None}
 
     def __repr__(self) -> str:
         return f"Hits(n={len(self)}, hits={int(self.hit.sum())})"
 
 
-def _as_n3(a, name: str, kinds: str) -> np.ndarray:
-    """A 2-D (n, 3) array view of ``a`` without copying when it already is one."""
-    arr = np.asarray(a)
+def _as_array(a, name: str) -> np.ndarray:
+    """A NumPy view of ``a`` without copying: NumPy arrays as they are, DLPack producers (PyTorch CPU tensors,
+    JAX, CuPy host arrays, Open3D tensors) through ``np.from_dlpack``, anything else through the buffer protocol
+    or ``__array__`` (``np.asarray``)."""
+    if isinstance(a, np.ndarray):
+        return a
+    if hasattr(a, "__dlpack__"):
+        try:
+            return np.from_dlpack(a)
+        except (TypeError, BufferError, RuntimeError, ValueError):
+            pass  # e.g. a device array or a tensor that requires grad: let np.asarray say why, or convert
+    try:
+        return np.asarray(a)
+    except Exception as error:  # noqa: BLE001 - any producer's failure is a bad argument here
+        raise TypeError(f"{name} must be an array (NumPy, buffer protocol or DLPack); got {type(a).__name__}: {error}")
+
+
+def _as_cols(a, name: str, kinds: str, cols: int) -> np.ndarray:
+    """A 2-D (n, cols) array view of ``a``; copied only to convert an unsupported dtype (float16 -> float64,
+    int16 -> int64, byte-swapped -> native)."""
+    arr = _as_array(a, name)
     if arr.dtype.kind not in kinds:
         want = "float32 or float64" if kinds == "f" else "int32 or int64"
         raise TypeError(f"{name} must be {want}, got {arr.dtype}")
@@ -49,14 +102,18 @@ def _as_n3(a, name: str, kinds: str) -> np.ndarray:
         arr = arr.astype(np.float64)
     if kinds == "iu" and arr.dtype not in (np.int32, np.int64, np.uint32):
         arr = arr.astype(np.int64)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (n, 3), got {arr.shape}")
+    if arr.ndim != 2 or arr.shape[1] != cols:
+        raise ValueError(f"{name} must have shape (n, {cols}), got {arr.shape}")
     return arr
+
+
+def _as_n3(a, name: str, kinds: str) -> np.ndarray:
+    return _as_cols(a, name, kinds, 3)
 
 
 def _interval(value, n: int, name: str) -> np.ndarray:
     """tmin/tmax as an (n,) float array; a scalar is broadcast without copying."""
-    arr = np.asarray(value)
+    arr = _as_array(value, name)
     if arr.dtype not in (np.float32, np.float64):
         if arr.dtype.kind not in "iuf":
             raise TypeError(f"{name} must be a number or an array of numbers")
@@ -68,49 +125,74 @@ def _interval(value, n: int, name: str) -> np.ndarray:
     return arr
 
 
+def _threads(threads) -> int | None:
+    if threads is None:
+        return None
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)):
+        raise TypeError(f"threads must be None or a positive int, got {threads!r}")
+    return int(threads)
+
+
 # The names the core knows (build/builder.hpp holds the presets' definitions).
 BUILDERS: tuple[str, ...] = tuple(_core.BUILDERS)
 OPTIMIZERS: tuple[str, ...] = tuple(_core.OPTIMIZERS)
 QUALITIES: tuple[str, ...] = tuple(_core.QUALITIES)
+
+_IMPLS = {"float32": _core.MeshBvhF32, "float64": _core.MeshBvhF64}
+_FORMAT = "boxwood.BVH/1"  # the metadata's tag: the file came from this class and carries its recipe
+
+
+def _tree_dtype(dtype, vertices: np.ndarray) -> str:
+    if dtype is None:
+        return "float64" if vertices.dtype == np.float64 else "float32"
+    name = np.dtype(dtype).name
+    if name not in _IMPLS:
+        raise ValueError(f"dtype must be None, float32 or float64, got {dtype!r}")
+    return name
 
 
 class BVH:
     """A bounding volume hierarchy over a triangle mesh, ready for ray queries.
 
     Args:
-        vertices: (N, 3) float32 or float64 array of vertex positions. Read in place (any strides, no
-            copy); coordinates are rounded to float32 for the tree.
-        faces: (M, 3) int32, int64 or uint32 array of vertex indices, one row per triangle.
+        vertices: (N, 3) float32 or float64 array of vertex positions: a NumPy array, a PyTorch CPU tensor or
+            any DLPack / buffer-protocol array; read in place (any strides, read-only is fine, no copy unless
+            its dtype needs converting).
+        faces: (M, 3) int32, int64 or uint32 array of vertex indices, one row per triangle (read likewise).
         builder: the construction algorithm, one of ``BUILDERS``: ``"binned_sah"`` (binned surface area
             heuristic, the default), ``"sweep_sah"`` (full sweep SAH: best SAH, slower), ``"lbvh"`` (Morton
             codes and a radix tree: fastest build), ``"ploc"`` (locally-ordered clustering: near-sweep quality
             at near-LBVH speed). LBVH and PLOC leaves are then collapsed by the SAH.
-        optimize: ``None`` or ``"reinsertion"`` (moves subtrees to where the SAH cost drops most; slower build,
-            faster tracing). ``"treelet"`` is not available yet.
+        optimize: ``None`` or one of ``OPTIMIZERS``: ``"reinsertion"`` (moves subtrees to where the SAH cost
+            drops most; slower build, faster tracing), and ``"treelet"`` where the core has it.
         quality: a preset that picks builder and optimizer: ``"fast"`` (lbvh), ``"balanced"`` (binned_sah),
             ``"high"`` (sweep_sah + reinsertion). An explicit ``builder`` or ``optimize`` overrides it.
+        dtype: the tree's precision: ``None`` (default) follows ``vertices``: float64 vertices build a float64
+            tree (coordinates, hit distances and barycentrics in double), anything else a float32 tree.
+            ``np.float32`` rounds float64 vertices once and traces faster (see docs/python/inputs.md).
         bin_count: SAH bins per axis (binned_sah; 2..64, default 24).
         min_leaf_size, max_leaf_size: leaves hold between these many triangles (default 1 and 8); in between,
             the SAH decides (all builders: LBVH and PLOC through the leaf collapse).
         traversal_cost, intersection_cost: the SAH cost constants, in units of one triangle test (default 1, 1).
         search_radius: PLOC's neighbour search radius (default 16: larger is slower and better).
         morton_bits: 30 or 63, the Morton code length for lbvh and ploc (default 30).
-        threads: None for every core, or the number of threads to build with.
+        threads: None for the whole pool (see ``boxwood.set_num_threads``), or at most this many threads.
 
     Raises:
         ValueError: a non-finite vertex, an out-of-range or negative index (naming the first one), an empty
             mesh, a bad shape, an unknown builder or a setting that the chosen builder does not use.
         TypeError: a wrong dtype.
 
-    Zero-area triangles are accepted and never reported as hit.
+    Zero-area triangles are accepted and never reported as hit. A BVH may be queried from many Python threads
+    at once; it is saved with ``save`` / ``to_bytes`` and pickles through the same bytes.
     """
 
     def __init__(self, vertices, faces, builder: str | None = None, *, optimize: str | None = None,
-                 quality: str | None = None, bin_count: int | None = None, min_leaf_size: int | None = None,
-                 max_leaf_size: int | None = None, traversal_cost: float | None = None,
-                 intersection_cost: float | None = None, search_radius: int | None = None,
-                 morton_bits: int | None = None, threads: int | None = None):
-        if optimize == "treelet":
+                 quality: str | None = None, dtype=None, bin_count: int | None = None,
+                 min_leaf_size: int | None = None, max_leaf_size: int | None = None,
+                 traversal_cost: float | None = None, intersection_cost: float | None = None,
+                 search_radius: int | None = None, morton_bits: int | None = None, threads: int | None = None):
+        if optimize == "treelet" and "treelet" not in OPTIMIZERS:
             raise ValueError("optimize='treelet' (treelet restructuring) is not available yet; use 'reinsertion'")
         settings = {k: v for k, v in dict(bin_count=bin_count, min_leaf_size=min_leaf_size,
                                           max_leaf_size=max_leaf_size, traversal_cost=traversal_cost,
@@ -118,28 +200,74 @@ class BVH:
                                           morton_bits=morton_bits).items() if v is not None}
         v = _as_n3(vertices, "vertices", "f")
         f = _as_n3(faces, "faces", "iu")
-        self._impl = _core.Bvh(v, f, builder, optimize, quality, settings, threads)
+        impl = _IMPLS[_tree_dtype(dtype, v)]
+        self._impl = impl(v, f, builder, optimize, quality, settings, _threads(threads))
+        self._recipe: dict[str, Any] | None = dict(builder=builder, optimize=optimize, quality=quality,
+                                                   settings=settings)
+
+    # ---- the meshes people already have ----
+
+    @classmethod
+    def from_trimesh(cls, mesh, **kwargs) -> BVH:
+        """A BVH over a ``trimesh.Trimesh`` (its ``vertices`` and ``faces``, read in place; float64, so the
+        tree is float64 unless ``dtype=np.float32``). Keyword arguments are the constructor's."""
+        if not (hasattr(mesh, "vertices") and hasattr(mesh, "faces")):
+            hint = " (a trimesh.Scene: use scene.to_mesh() or trimesh.load(..., force='mesh'))" \
+                if hasattr(mesh, "geometry") else ""
+            raise TypeError(f"from_trimesh needs an object with .vertices and .faces, got {type(mesh).__name__}{hint}")
+        return cls(mesh.vertices, mesh.faces, **kwargs)
+
+    @classmethod
+    def from_open3d(cls, mesh, **kwargs) -> BVH:
+        """A BVH over an Open3D triangle mesh: the legacy ``open3d.geometry.TriangleMesh`` (float64 vertices,
+        so a float64 tree unless ``dtype=np.float32``) or the tensor ``open3d.t.geometry.TriangleMesh``
+        (``vertex.positions`` and ``triangle.indices``, usually float32 and int64, on the CPU device). Arrays
+        are read in place. Keyword arguments are the constructor's."""
+        if hasattr(mesh, "vertex") and hasattr(mesh, "triangle"):  # tensor API
+            positions, indices = mesh.vertex["positions"], mesh.triangle["indices"]
+            device = str(getattr(positions, "device", "CPU:0"))
+            if not device.upper().startswith("CPU"):
+                raise ValueError(f"from_open3d reads CPU tensors; this mesh is on {device}: use mesh.cpu()")
+            return cls(_o3d_array(positions), _o3d_array(indices), **kwargs)
+        if hasattr(mesh, "vertices") and hasattr(mesh, "triangles"):  # legacy API
+            return cls(np.asarray(mesh.vertices), np.asarray(mesh.triangles), **kwargs)
+        raise TypeError(f"from_open3d needs an open3d TriangleMesh (legacy or tensor), got {type(mesh).__name__}")
+
+    # ---- queries ----
+
+    @property
+    def dtype(self) -> np.dtype:
+        """The tree's scalar type (float32 or float64): that of t, u, v, points and normals."""
+        return np.dtype(np.float32 if isinstance(self._impl, _core.MeshBvhF32) else np.float64)
 
     def _rays(self, origins, directions, tmin, tmax):
-        o = _as_n3(origins, "origins", "f")
-        d = _as_n3(directions, "directions", "f")
-        if len(o) != len(d):
-            raise ValueError(f"origins ({len(o)}) and directions ({len(d)}) differ in length")
+        if directions is None:  # one (n, 6) array, as Open3D's RaycastingScene takes
+            rays = _as_cols(origins, "rays", "f", 6)
+            o, d = rays[:, :3], rays[:, 3:]
+        else:
+            o = _as_n3(origins, "origins", "f")
+            d = _as_n3(directions, "directions", "f")
+            if len(o) != len(d):
+                raise ValueError(f"origins ({len(o)}) and directions ({len(d)}) differ in length")
         return o, d, _interval(tmin, len(o), "tmin"), _interval(tmax, len(o), "tmax")
 
-    def intersect(self, origins, directions, tmin=0.0, tmax=np.inf, threads: int | None = None,
-                  stats: bool = False) -> Hits:
+    def intersect(self, origins, directions=None, tmin=0.0, tmax=np.inf, threads: int | None = None,
+                  stats: bool = False, want_point: bool = False, want_normal: bool = False) -> Hits:
         """Closest hit of each ray origin + t * direction, t in (tmin, tmax).
 
         Args:
-            origins, directions: (n, 3) float32 or float64 arrays. Directions need not be unit length
-                (t is in units of their length) but must be finite and non-zero.
+            origins, directions: (n, 3) float32 or float64 arrays (any array type the constructor takes); or
+                ``origins`` alone as one (n, 6) array of rows (ox, oy, oz, dx, dy, dz), as Open3D takes.
+                Directions need not be unit length (t is in units of their length) but must be finite and
+                non-zero. Rays are read in place and rounded to the tree's dtype.
             tmin, tmax: scalars or (n,) arrays.
-            threads: None for every core, 1 for the calling thread only, k for at most k threads.
+            threads: None for the whole pool, 1 for the calling thread only, k for at most k threads.
             stats: also return per-ray ``nodes_visited`` and ``prims_tested``.
+            want_point, want_normal: also return (n, 3) hit points and unit geometric normals.
 
         Returns:
-            Hits with (n,) arrays ``t`` (float32, inf on a miss), ``prim_id`` (int32, -1 on a miss), ``u``, ``v``.
+            :class:`Hits`: ``t`` (inf on a miss), ``prim_id`` (int32, -1 on a miss), ``u``, ``v`` in the
+            tree's dtype, and the fields asked for.
 
         Raises:
             ValueError naming the first ray with a non-finite origin or direction or a zero direction.
@@ -148,51 +276,123 @@ class BVH:
         """
         o, d, lo, hi = self._rays(origins, directions, tmin, tmax)
         n = len(o)
-        t = np.empty(n, np.float32)
+        ft = self.dtype
+        t, u, v = np.empty(n, ft), np.empty(n, ft), np.empty(n, ft)
         prim = np.empty(n, np.int32)
-        u = np.empty(n, np.float32)
-        v = np.empty(n, np.float32)
         counters = np.zeros((n, 2), np.uint32) if stats else None
-        self._impl.intersect(o, d, lo, hi, t, prim, u, v, threads, counters)
+        point = np.empty((n, 3), ft) if want_point else None
+        normal = np.empty((n, 3), ft) if want_normal else None
+        self._impl.intersect(o, d, lo, hi, t, prim, u, v, _threads(threads), counters, point, normal)
         if stats:
-            return Hits(t, prim, u, v, counters[:, 0].copy(), counters[:, 1].copy())
-        return Hits(t, prim, u, v)
+            return Hits(t, prim, u, v, point, normal, counters[:, 0].copy(), counters[:, 1].copy())
+        return Hits(t, prim, u, v, point, normal)
 
-    def occluded(self, origins, directions, tmin=0.0, tmax=np.inf, threads: int | None = None) -> np.ndarray:
+    def occluded(self, origins, directions=None, tmin=0.0, tmax=np.inf, threads: int | None = None) -> np.ndarray:
         """Whether anything lies on each ray within (tmin, tmax): an (n,) bool array.
 
         Stops at the first hit found, so it is faster than ``intersect``. Arguments as for ``intersect``.
         """
         o, d, lo, hi = self._rays(origins, directions, tmin, tmax)
         out = np.empty(len(o), np.bool_)
-        self._impl.occluded(o, d, lo, hi, out, threads, None)
+        self._impl.occluded(o, d, lo, hi, out, _threads(threads), None)
         return out
+
+    # ---- measures ----
 
     def stats(self, overlap: bool = False) -> dict:
         """Measures of the built tree.
 
-        Keys: ``builder``; ``optimizer`` (``"none"`` or its name); ``triangles``; ``sah_cost`` (SAH cost normalised by the root's surface area, with
-        ``traversal_cost`` and ``intersection_cost`` as constants: sum over inner nodes of Ct A(n) plus sum over
-        leaves of Ci A(l) N(l), divided by A(root)); ``nodes``; ``leaves``; ``max_depth``; ``mean_depth``
-        (over leaves); ``min_leaf_prims``, ``max_leaf_prims``, ``mean_leaf_prims``; ``tree_bytes`` (nodes and
-        primitive ids); ``bytes`` (tree plus the leaf-ordered triangles traversal reads); ``build_ms``;
-        ``threads``; and the builder settings. With ``overlap=True`` also ``epo``: the end-point overlap of Aila,
-        Karras and Laine (2013), the surface area of geometry inside boxes it does not belong to, weighted by the
-        same cost constants and normalised by the total area (0 = no overlap). It clips every triangle against
-        every box it overlaps, so it is computed on request (about a second per million triangles per core)
-        and then kept.
+        Keys: ``builder``; ``optimizer`` (``"none"`` or its name); ``dtype``; ``triangles``; ``sah_cost`` (SAH
+        cost normalised by the root's surface area, with ``traversal_cost`` and ``intersection_cost`` as
+        constants: sum over inner nodes of Ct A(n) plus sum over leaves of Ci A(l) N(l), divided by A(root));
+        ``nodes``; ``leaves``; ``max_depth``; ``mean_depth`` (over leaves); ``min_leaf_prims``,
+        ``max_leaf_prims``, ``mean_leaf_prims``; ``tree_bytes`` (nodes and primitive ids); ``bytes`` (tree plus
+        the leaf-ordered triangles traversal reads); ``build_ms``; ``threads``; and the builder settings. With
+        ``overlap=True`` also ``epo``: the end-point overlap of Aila, Karras and Laine (2013), the surface area
+        of geometry inside boxes it does not belong to, weighted by the same cost constants and normalised by
+        the total area (0 = no overlap). It clips every triangle against every box it overlaps, so it is
+        computed on request (about a second per million triangles per core) and then kept. A tree loaded from
+        a file that did not come from this class reports ``builder`` and ``optimizer`` as ``"unknown"``.
         """
-        return self._impl.stats(overlap)
+        s = self._impl.stats(overlap)
+        if self._recipe is None:
+            s["builder"] = s["optimizer"] = "unknown"
+        return s
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(lo, hi): the mesh's bounding box as two (3,) float32 arrays."""
+        """(lo, hi): the mesh's bounding box as two (3,) arrays of the tree's dtype."""
         lo, hi = self._impl.bounds()
-        return np.array(lo, np.float32), np.array(hi, np.float32)
+        return np.array(lo, self.dtype), np.array(hi, self.dtype)
 
     def __len__(self) -> int:
         return len(self._impl)
 
     def __repr__(self) -> str:
         s = self.stats()
-        return f"BVH(triangles={s['triangles']}, builder={s['builder']!r}, sah_cost={s['sah_cost']:.2f})"
+        return (f"BVH(triangles={s['triangles']}, dtype={s['dtype']}, builder={s['builder']!r}, "
+                f"sah_cost={s['sah_cost']:.2f})")
+
+    # ---- persistence: one versioned, checksummed binary format (include/boxwood/io/serialize.hpp) ----
+
+    def _metadata(self) -> str:
+        s = self._impl.stats(False)
+        return json.dumps({"format": _FORMAT, "recipe": self._recipe, "build_ms": s["build_ms"],
+                           "threads": s["threads"]})
+
+    def to_bytes(self) -> bytes:
+        """The BVH file's bytes (what ``save`` writes): the tree, its leaf-ordered triangles and its build
+        recipe. ``BVH.from_bytes`` reads them back."""
+        return self._impl.to_bytes(self._metadata())
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Writes the BVH file to ``path`` (via a temporary file and a rename). ``boxwood.load`` reads it."""
+        self._impl.save(os.fspath(path), self._metadata())
+
+    @classmethod
+    def from_bytes(cls, data) -> BVH:
+        """The BVH held in ``data`` (bytes, bytearray, memoryview, mmap or a uint8 array), as ``to_bytes``
+        made it. Raises ValueError naming the field when the data is truncated, corrupted (CRC-32C
+        checksum), of another format version or not a BVH file."""
+        info = _core.file_info(data)
+        impl, meta = _IMPLS[info["dtype"]].from_buffer(data)
+        return cls._wrap(impl, meta)
+
+    @classmethod
+    def _wrap(cls, impl, meta: bytes) -> BVH:
+        self = cls.__new__(cls)
+        self._impl = impl
+        self._recipe = None
+        try:
+            doc = json.loads(meta.decode("utf-8")) if meta else None
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            doc = None
+        if isinstance(doc, dict) and doc.get("format") == _FORMAT and isinstance(doc.get("recipe"), dict):
+            r = doc["recipe"]
+            impl.set_recipe(r.get("builder"), r.get("optimize"), r.get("quality"), dict(r.get("settings") or {}),
+                            float(doc.get("build_ms", 0.0)), int(doc.get("threads", 1)))
+            self._recipe = r
+        return self
+
+    def __reduce__(self):
+        return (BVH.from_bytes, (self.to_bytes(),))
+
+
+def _o3d_array(tensor) -> np.ndarray:
+    """An Open3D tensor as a NumPy view (its ``numpy()`` shares memory on the CPU)."""
+    return tensor.numpy() if hasattr(tensor, "numpy") else _as_array(tensor, "open3d tensor")
+
+
+def load(path: str | os.PathLike) -> BVH:
+    """The BVH saved at ``path`` by ``BVH.save``. The file is memory-mapped, checked (header fields, size,
+    CRC-32C checksum, tree structure) and each array copied out once; nothing refers to the file afterwards.
+
+    Raises:
+        OSError: the file cannot be opened.
+        ValueError: naming the field, when it is truncated, corrupted, of another format version or not a
+            BVH file.
+    """
+    p = os.fspath(path)
+    info = _core.file_info_path(p)
+    impl, meta = _IMPLS[info["dtype"]].from_file(p)
+    return BVH._wrap(impl, meta)

@@ -122,3 +122,16 @@ def random_rays(V, n, seed=1, inside=False):
     d = target - o
     d[: n // 4] = rng.standard_normal((n // 4, 3))  # a quarter in arbitrary directions
     return o.astype(np.float32), d.astype(np.float32)
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: long-running (builds a wheel); run under CI or with BOXWOOD_SLOW=1")
+
+
+def pytest_collection_modifyitems(config, items):
+    if os.environ.get("CI") or os.environ.get("BOXWOOD_SLOW"):
+        return
+    skip = pytest.mark.skip(reason="slow: runs under CI, or set BOXWOOD_SLOW=1")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)

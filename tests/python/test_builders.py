@@ -93,8 +93,11 @@ def test_settings_reach_their_builders_and_others_are_refused():
         boxwood.BVH(V, F, quality="ultra")
     with pytest.raises(ValueError, match="unknown optimizer"):
         boxwood.BVH(V, F, optimize="anneal")
-    with pytest.raises(ValueError, match="treelet"):
-        boxwood.BVH(V, F, optimize="treelet")
+    if "treelet" in boxwood.OPTIMIZERS:  # bound once the core has it
+        assert boxwood.BVH(V, F, optimize="treelet").stats()["optimizer"] == "treelet"
+    else:
+        with pytest.raises(ValueError, match="treelet"):
+            boxwood.BVH(V, F, optimize="treelet")
 
 
 @pytest.mark.parametrize("builder", ["lbvh", "ploc", "sweep_sah"])

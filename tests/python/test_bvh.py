@@ -225,10 +225,18 @@ def test_float64_and_strided_inputs_are_read_in_place():
     wide = np.zeros((len(V), 6), np.float64)
     wide[:, ::2] = V  # a strided float64 view
     Ff = np.asfortranarray(F.astype(np.int64))
-    alt = boxwood.BVH(wide[:, ::2], Ff).intersect(o.astype(np.float64), d[::1].astype(np.float64))
+    # dtype=float32: the float64 vertices are rounded (exactly, here) into the same float tree.
+    alt = boxwood.BVH(wide[:, ::2], Ff, dtype=np.float32).intersect(o.astype(np.float64), d[::1].astype(np.float64))
     assert np.array_equal(base.prim_id, alt.prim_id) and np.array_equal(base.t, alt.t)
     uint = boxwood.BVH(V, F.astype(np.uint32)).intersect(o, d)
     assert np.array_equal(base.prim_id, uint.prim_id)
+    # By default float64 vertices build a float64 tree, whose results are float64.
+    double = boxwood.BVH(wide[:, ::2], Ff)
+    assert double.dtype == np.float64
+    h = double.intersect(o, d)
+    assert h.t.dtype == np.float64 and h.u.dtype == np.float64
+    agree = (h.prim_id >= 0) & (base.prim_id >= 0)
+    np.testing.assert_allclose(h.t[agree], base.t[agree], rtol=1e-5)
 
 
 def test_zero_area_triangles_are_accepted_and_never_hit():
@@ -298,8 +306,9 @@ def test_float64_vertex_beyond_float_range_is_named():
     V, F = _good()
     V = V.astype(np.float64)
     V[9, 1] = 1e300
-    with pytest.raises(ValueError, match=r"vertices\[9\]"):
-        boxwood.BVH(V, F)
+    with pytest.raises(ValueError, match=r"vertices\[9\] is not finite in float32"):
+        boxwood.BVH(V, F, dtype=np.float32)
+    assert boxwood.BVH(V, F).dtype == np.float64  # representable in the default float64 tree
 
 
 @pytest.mark.parametrize("bad_index", [-1, 10**6])

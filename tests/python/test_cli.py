@@ -73,7 +73,7 @@ def test_bench_withholds_figures_that_fail_the_check(monkeypatch, small_mesh, ca
     assert camera_any_hit.split("|")[4].strip() == "-" and camera_any_hit.split("|")[5].strip() == "-"
 
 
-@pytest.mark.parametrize("mode", render.MODES)
+@pytest.mark.parametrize("mode", [m for m in render.MODES if m != "heatmap"])  # heatmap: test_heatmap.py
 def test_render_writes_a_png(bvh_class, small_mesh, tmp_path, mode, capsys):
     out = tmp_path / f"{mode}.png"
     status = cli.main(["render", small_mesh, "-o", str(out), "--width", "48", "--height", "32", "--mode", mode])

@@ -1,0 +1,118 @@
+// Shared by the binding sources of boxwood._core: reading NumPy/DLPack arrays of any supported dtype and
+// strides, the process's thread pool, and the build recipe parsed from Python arguments. Each capability is
+// bound in its own source file by a register_* function (declared at the end) that core.cpp calls.
+#pragma once
+
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <stdexcept>
+#include <string>
+
+#include "boxwood/build/builder.hpp"
+#include "boxwood/parallel/thread_pool.hpp"
+
+namespace boxwood::python {
+
+namespace nb = nanobind;
+
+// ---- the thread pool (threads.cpp) ----
+
+// The pool that queries and builds run on. A call holds a lease (the shared_ptr) for its duration, so
+// set_num_threads can swap in a pool of another size at any time: running calls finish on the old pool,
+// which is destroyed when the last of them returns.
+std::shared_ptr<ThreadPool> pool_lease();
+void set_pool_size(std::size_t threads);  // 0: one per hardware thread
+std::size_t pool_size();
+
+// threads=None -> 0 (the whole pool), threads=k -> k (>= 1).
+std::size_t resolve_threads(nb::handle threads);
+
+// ---- input arrays ----
+
+using AnyArray = nb::ndarray<nb::ro, nb::device::cpu>;
+template <class T>
+using Out1D = nb::ndarray<T, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+template <class T>
+using OutN3 = nb::ndarray<T, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu>;
+
+enum class Kind { f32, f64, i32, i64, u32, other };
+Kind dtype_kind(const AnyArray& a);
+
+// Element (i, j) of a 2-D array of any supported dtype and strides, as T.
+template <class T>
+struct Strided2D {
+    const std::uint8_t* data;
+    std::int64_t s0, s1;  // strides in bytes
+    Kind kind;
+
+    T operator()(std::size_t i, std::size_t j) const {
+        const std::uint8_t* p = data + std::int64_t(i) * s0 + std::int64_t(j) * s1;
+        switch (kind) {
+            case Kind::f32: return T(*reinterpret_cast<const float*>(p));
+            case Kind::f64: return T(*reinterpret_cast<const double*>(p));
+            case Kind::i32: return T(*reinterpret_cast<const std::int32_t*>(p));
+            case Kind::i64: return T(*reinterpret_cast<const std::int64_t*>(p));
+            default: return T(*reinterpret_cast<const std::uint32_t*>(p));
+        }
+    }
+};
+
+// Checks `a` is (n, 3) of a float (floating) or integer dtype and returns a reader for it.
+template <class T>
+Strided2D<T> view_n3(const AnyArray& a, const char* name, bool floating) {
+    const Kind kind = dtype_kind(a);
+    const bool ok = floating ? (kind == Kind::f32 || kind == Kind::f64)
+                             : (kind == Kind::i32 || kind == Kind::i64 || kind == Kind::u32);
+    if (!ok)
+        throw nb::type_error((std::string(name) + (floating ? " must be float32 or float64" : " must be int32, int64 or uint32"))
+                                 .c_str());
+    if (a.ndim() != 2 || a.shape(1) != 3) throw nb::value_error((std::string(name) + " must have shape (n, 3)").c_str());
+    const auto item = std::int64_t(a.itemsize());
+    return {static_cast<const std::uint8_t*>(a.data()), a.stride(0) * item, a.stride(1) * item, kind};
+}
+
+// A 1-D float32/float64 array of length n (any stride, 0 included: broadcast scalars), read as T.
+template <class T>
+struct Strided1D {
+    const std::uint8_t* data;
+    std::int64_t s0;
+    bool f64;
+    T operator()(std::size_t i) const {
+        const std::uint8_t* p = data + std::int64_t(i) * s0;
+        return f64 ? T(*reinterpret_cast<const double*>(p)) : T(*reinterpret_cast<const float*>(p));
+    }
+};
+template <class T>
+Strided1D<T> view_n(const AnyArray& a, const char* name, std::size_t n) {
+    const Kind kind = dtype_kind(a);
+    if (kind != Kind::f32 && kind != Kind::f64)
+        throw nb::type_error((std::string(name) + " must be float32 or float64").c_str());
+    if (a.ndim() != 1 || a.shape(0) != n)
+        throw nb::value_error((std::string(name) + " must have shape (n,) matching the rays").c_str());
+    return {static_cast<const std::uint8_t*>(a.data()), a.stride(0) * std::int64_t(a.itemsize()), kind == Kind::f64};
+}
+
+// ---- build recipes (core.cpp) ----
+
+// The recipe for a builder name, an optimizer name and a quality preset (each optional), with the caller's
+// settings applied to the configs that use them. A setting the chosen builder does not use is an error.
+template <class T>
+BuildRecipe<T> make_recipe(const std::optional<std::string>& builder, const std::optional<std::string>& optimizer,
+                           const std::optional<std::string>& quality, const nb::dict& settings);
+
+// A file that cannot be opened or written: raised as OSError.
+struct OsError : std::runtime_error {
+    using std::runtime_error::runtime_error;
+};
+
+// ---- registration: one function per binding source ----
+void register_threads(nb::module_& m);
+void register_mesh_bvh_f32(nb::module_& m);  // class MeshBvhF32 (mesh_bvh_f32.cpp)
+void register_mesh_bvh_f64(nb::module_& m);  // class MeshBvhF64 (mesh_bvh_f64.cpp)
+void register_serialize(nb::module_& m);     // file_info (serialize.cpp)
+
+}  // namespace boxwood::python

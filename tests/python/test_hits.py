@@ -1,0 +1,57 @@
+"""Hits: named fields, misses, indexing and slicing, to_dict, hit points and normals on request."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import boxwood
+from conftest import GENERATED, oracle, random_rays
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_points_and_normals_match_a_float64_oracle(dtype):
+    V, F = GENERATED["soup"](1500)
+    bvh = boxwood.BVH(V.astype(dtype), F)
+    o, d = random_rays(V, 400, seed=3)
+    h = bvh.intersect(o, d, want_point=True, want_normal=True)
+    assert h.point.shape == (400, 3) and h.normal.shape == (400, 3) and h.point.dtype == dtype
+    t_ref, prim_ref, margin = oracle(V, F, o, d)
+    ok = (h.prim_id >= 0) & (prim_ref == h.prim_id)
+    assert ok.sum() > 50
+    p_ref = o[ok].astype(np.float64) + t_ref[ok, None] * d[ok].astype(np.float64)
+    np.testing.assert_allclose(h.point[ok], p_ref, atol=1e-3 if dtype == np.float32 else 1e-9)
+    V64 = V.astype(np.float64)
+    tri = V64[F[h.prim_id[ok]]]
+    n_ref = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    n_ref /= np.linalg.norm(n_ref, axis=1, keepdims=True)
+    np.testing.assert_allclose(h.normal[ok], n_ref, atol=1e-4 if dtype == np.float32 else 1e-12)
+    miss = h.prim_id < 0
+    assert miss.any() and np.isnan(h.point[miss]).all() and np.isnan(h.normal[miss]).all()
+    # Asking for more changes nothing else.
+    plain = bvh.intersect(o, d)
+    assert np.array_equal(plain.t, h.t) and np.array_equal(plain.prim_id, h.prim_id)
+    assert plain.point is None and plain.normal is None
+
+
+def test_fields_misses_indexing_and_to_dict():
+    V, F = GENERATED["sphere"]()
+    bvh = boxwood.BVH(V, F)
+    o = np.float32([[0, 0, -5], [0, 5, -5], [0, 0, 5]])
+    d = np.float32([[0, 0, 1], [0, 0, 1], [0, 0, -1]])
+    h = bvh.intersect(o, d, want_point=True)
+    assert len(h) == 3 and list(h.hit) == [True, False, True]
+    assert h.t[1] == np.inf and h.prim_id[1] == -1 and h.u[1] == 0 and h.v[1] == 0
+    one = h[0]
+    assert isinstance(one, boxwood.Hit) and one.prim_id == h.prim_id[0] and one.t == pytest.approx(4, abs=0.01)
+    assert one.point.shape == (3,) and one.normal is None
+    assert h[-1].prim_id == h.prim_id[2] and h[np.int64(1)].prim_id == -1
+    sub = h[1:]
+    assert isinstance(sub, boxwood.Hits) and len(sub) == 2 and np.shares_memory(sub.t, h.t)
+    assert np.array_equal(h[h.hit].prim_id, h.prim_id[[0, 2]])
+    assert np.array_equal(h[[2, 0]].t, h.t[[2, 0]])
+    assert set(h.to_dict()) == {"t", "prim_id", "u", "v", "point"}
+    with_stats = bvh.intersect(o, d, stats=True)
+    assert set(with_stats[:2].to_dict()) == {"t", "prim_id", "u", "v", "nodes_visited", "prims_tested"}
+    with pytest.raises(IndexError):
+        h[3]
+    assert "hits=2" in repr(h)
