@@ -1,0 +1,232 @@
+// update/policy.hpp: the policy refits small motion, rebuilds the subtrees of a local deformation and
+// rebuilds everything after an explosion; whatever it does, the tree stays valid and rays equal the oracle.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <random>
+#include <vector>
+
+#include "boxwood/metrics.hpp"
+#include "boxwood/traverse/ray_single.hpp"
+#include "boxwood/update/policy.hpp"
+#include "oracle.hpp"
+#include "scenes.hpp"
+#include "tree_check.hpp"
+
+namespace {
+
+using namespace boxwood;
+using namespace boxwood::test;
+using V = Vec3<float>;
+
+// Tree valid over the new triangles (tight boxes), triangles in leaf order, rays equal to the oracle.
+void expect_valid(const MeshBvh<float>& mesh, const std::vector<Triangle<float>>& tris, std::uint32_t seed) {
+    ASSERT_EQ(check_tree<float>(mesh.bvh, boxes_of(tris), {8, true}), "");
+    for (std::size_t i = 0; i < tris.size(); ++i)
+        ASSERT_EQ(std::memcmp(&mesh.triangles[i], &tris[mesh.bvh.prim_ids[i]], sizeof(Triangle<float>)), 0) << i;
+    if (tris.empty()) return;
+    std::mt19937 rng(seed);
+    std::uniform_int_distribution<std::size_t> pick(0, tris.size() - 1);
+    std::normal_distribution<float> g;
+    for (int k = 0; k < 150; ++k) {
+        const V target = tris[pick(rng)].centroid();
+        const V org = target + V{g(rng), g(rng), g(rng)} * 20.0f;
+        const Ray<float> ray{org, 0, target - org + (k % 3 ? V{} : V{g(rng), g(rng), g(rng)}) * 1.0f};
+        ASSERT_EQ(compare_with_oracle<float>(tris, ray, intersect<float>(mesh.bvh, mesh.triangles, ray)), "") << k;
+    }
+}
+
+std::vector<Triangle<float>> sphere_mesh() { return make_sphere(6, {0, 0, 0}, 10).triangles(); }
+
+// Moves every vertex by f(vertex).
+template <class F>
+std::vector<Triangle<float>> moved(const std::vector<Triangle<float>>& tris, F&& f) {
+    std::vector<Triangle<float>> out(tris.size());
+    for (std::size_t i = 0; i < tris.size(); ++i) out[i] = {f(tris[i].p0), f(tris[i].p1), f(tris[i].p2)};
+    return out;
+}
+
+TEST(UpdatePolicy, MeasureEqualsComputeMetrics) {
+    const auto tris = make_soup(5000, 3);
+    ThreadPool pool(3);
+    const MeshBvh<float> mesh = build_mesh_bvh<float>(tris, {}, &pool);
+    UpdatePolicy<float>::Config config;
+    config.sah = {1.5f, 0.75f};
+    const UpdatePolicy<float> policy(mesh, config);
+    EXPECT_NEAR(policy.build_cost(), compute_metrics(mesh.bvh, config.sah).sah_cost, 1e-9 * policy.build_cost());
+}
+
+TEST(UpdatePolicy, SmallMotionRefits) {
+    const auto tris = sphere_mesh();
+    MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+    UpdatePolicy<float> policy(mesh);
+    for (int frame = 1; frame <= 5; ++frame) {
+        const float s = 0.01f * float(frame);
+        const auto now = moved(tris, [&](const V& p) { return V{p.x + 3.0f * s, p.y + s * std::sin(p.x), p.z}; });
+        const UpdateReport r = update<float>(mesh, now, policy);
+        EXPECT_EQ(r.action, UpdateAction::refit) << frame;
+        EXPECT_EQ(r.cost_after, r.cost_after_refit);
+        EXPECT_LE(r.cost_after_refit, policy.config().refit_threshold * r.cost_before);
+        EXPECT_GE(r.refit_ms, 0.0);
+        expect_valid(mesh, now, std::uint32_t(frame));
+    }
+}
+
+TEST(UpdatePolicy, ExplosionRebuilds) {
+    const auto tris = sphere_mesh();
+    MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+    UpdatePolicy<float> policy(mesh);
+    // Every triangle flies off along its own random direction.
+    std::mt19937 rng(5);
+    std::normal_distribution<float> g;
+    std::vector<Triangle<float>> now(tris.size());
+    for (std::size_t i = 0; i < tris.size(); ++i) {
+        const V d = V{g(rng), g(rng), g(rng)} * 30.0f;
+        now[i] = {tris[i].p0 + d, tris[i].p1 + d, tris[i].p2 + d};
+    }
+    const UpdateReport r = update<float>(mesh, now, policy);
+    EXPECT_EQ(r.action, UpdateAction::full_rebuild);
+    EXPECT_GT(r.cost_after_refit, 2 * r.cost_before);
+    EXPECT_LT(r.cost_after, 0.5 * r.cost_after_refit);
+    EXPECT_EQ(policy.build_cost(), r.cost_after);
+    expect_valid(mesh, now, 1);
+    // The rebuilt tree is the new reference: the same positions again only refit.
+    EXPECT_EQ(update<float>(mesh, now, policy).action, UpdateAction::refit);
+}
+
+// Triangles whose centroid lies within a ball are scattered through it, each keeping its shape (a local
+// explosion): the growth is all inside the few subtrees that held them, and a rebuild there wins it back.
+std::vector<Triangle<float>> crumple(const std::vector<Triangle<float>>& tris, V centre, float radius,
+                                     std::uint32_t seed) {
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<float> u(-1, 1);
+    std::vector<Triangle<float>> out = tris;
+    for (auto& t : out) {
+        const V c = t.centroid(), d = c - centre;
+        if (dot(d, d) > radius * radius) continue;
+        V q;
+        do q = V{u(rng), u(rng), u(rng)};
+        while (dot(q, q) > 1);
+        const V shift = centre + q * radius - c;
+        t = {t.p0 + shift, t.p1 + shift, t.p2 + shift};
+    }
+    return out;
+}
+
+TEST(UpdatePolicy, LocalDeformationRebuildsSubtrees) {
+    const auto tris = sphere_mesh();
+    ThreadPool pool(3);
+    for (ThreadPool* p : {static_cast<ThreadPool*>(nullptr), &pool}) {
+        MeshBvh<float> mesh = build_mesh_bvh<float>(tris, {}, p);
+        UpdatePolicy<float> policy(mesh);
+        const auto now = crumple(tris, {10, 0, 0}, 3.0f, 2);
+        const UpdateReport r = update<float>(mesh, now, policy, p);
+        EXPECT_EQ(r.action, UpdateAction::partial_rebuild);
+        EXPECT_GT(r.rebuilt_subtrees, 0u);
+        EXPECT_LE(r.rebuilt_primitives, std::size_t(0.25 * double(tris.size())));
+        EXPECT_LT(r.cost_after, r.cost_after_refit);
+        EXPECT_NEAR(r.cost_after, compute_metrics(mesh.bvh).sah_cost, 1e-9 * r.cost_after);
+        expect_valid(mesh, now, 3);
+        // Further frames of the same kind keep the tree valid whatever is chosen.
+        for (std::uint32_t frame = 0; frame < 4; ++frame) {
+            const auto next = crumple(tris, {0, float(frame) * 3 - 5, 10}, 2.5f, frame + 10);
+            update<float>(mesh, next, policy, p);
+            expect_valid(mesh, next, frame);
+        }
+    }
+}
+
+TEST(UpdatePolicy, PartialRebuildBytesDoNotDependOnThreads) {
+    const auto tris = sphere_mesh();
+    const auto now = crumple(tris, {0, 10, 0}, 3.0f, 4);
+    MeshBvh<float> a = build_mesh_bvh<float>(tris);
+    MeshBvh<float> b = a;
+    UpdatePolicy<float> pa(a), pb(b);
+    ThreadPool pool(4);
+    EXPECT_EQ(update<float>(a, now, pa).action, UpdateAction::partial_rebuild);
+    EXPECT_EQ(update<float>(b, now, pb, &pool).action, UpdateAction::partial_rebuild);
+    EXPECT_TRUE(same_tree(a.bvh, b.bvh));
+}
+
+TEST(UpdatePolicy, Thresholds) {
+    const auto tris = sphere_mesh();
+    MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+    {   // A partial budget of zero: what would be partial becomes a full rebuild.
+        UpdatePolicy<float>::Config c;
+        c.partial_max_fraction = 0;
+        MeshBvh<float> m = mesh;
+        UpdatePolicy<float> policy(m, c);
+        const auto now = crumple(tris, {10, 0, 0}, 3.0f, 2);
+        EXPECT_EQ(update<float>(m, now, policy).action, UpdateAction::full_rebuild);
+        expect_valid(m, now, 9);
+    }
+    {   // A huge refit threshold refits even an explosion.
+        UpdatePolicy<float>::Config c;
+        c.refit_threshold = c.rebuild_threshold = 1e9;
+        MeshBvh<float> m = mesh;
+        UpdatePolicy<float> policy(m, c);
+        const auto now = moved(tris, [](const V& p) { return V{p.x * p.x, p.y * 40, std::sin(p.z) * 50}; });
+        EXPECT_EQ(update<float>(m, now, policy).action, UpdateAction::refit);
+        expect_valid(m, now, 10);
+    }
+    auto bad = [&](auto&& edit) {
+        UpdatePolicy<float>::Config c;
+        edit(c);
+        EXPECT_THROW(UpdatePolicy<float>(mesh, c), std::invalid_argument);
+    };
+    bad([](auto& c) { c.refit_threshold = 0.5; });
+    bad([](auto& c) { c.rebuild_threshold = 1.1; });
+    bad([](auto& c) { c.partial_max_fraction = 1.5; });
+    bad([](auto& c) { c.partial_min_share = 0; });
+    bad([](auto& c) { c.partial_max_subtrees = 0; });
+    bad([](auto& c) { c.partial_descend_share = 0; });
+}
+
+TEST(UpdatePolicy, DegenerateInputs) {
+    {
+        MeshBvh<float> mesh;
+        UpdatePolicy<float> policy(mesh);
+        const UpdateReport r = update<float>(mesh, std::span<const Triangle<float>>{}, policy);
+        EXPECT_EQ(r.action, UpdateAction::refit);
+        EXPECT_TRUE(mesh.bvh.empty());
+    }
+    {
+        const std::vector<Triangle<float>> one{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}}};
+        MeshBvh<float> mesh = build_mesh_bvh<float>(one);
+        UpdatePolicy<float> policy(mesh);
+        const std::vector<Triangle<float>> big{{{0, 0, 0}, {100, 0, 0}, {0, 100, 0}}};
+        update<float>(mesh, big, policy);
+        expect_valid(mesh, big, 1);
+    }
+    {   // All triangles collapse to a point (zero-area root), then explode from it.
+        const auto tris = make_soup(2000, 8);
+        MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+        UpdatePolicy<float> policy(mesh);
+        const std::vector<Triangle<float>> point(tris.size(), Triangle<float>{V{1, 1, 1}, V{1, 1, 1}, V{1, 1, 1}});
+        update<float>(mesh, point, policy);
+        expect_valid(mesh, point, 2);
+        update<float>(mesh, tris, policy);
+        expect_valid(mesh, tris, 3);
+    }
+}
+
+TEST(UpdatePolicy, Double) {
+    const auto f = sphere_mesh();
+    std::vector<Triangle<double>> tris(f.size());
+    auto c = [](const V& p) { return Vec3<double>{p.x, p.y, p.z}; };
+    for (std::size_t i = 0; i < f.size(); ++i) tris[i] = {c(f[i].p0), c(f[i].p1), c(f[i].p2)};
+    MeshBvh<double> mesh = build_mesh_bvh<double>(tris);
+    UpdatePolicy<double> policy(mesh);
+    std::vector<Triangle<double>> now = tris;
+    for (auto& t : now) {
+        const Vec3<double> d = t.centroid() * 3.0;
+        t = {t.p0 + d, t.p1 + d, t.p2 + d};
+    }
+    const UpdateReport r = update<double>(mesh, now, policy);
+    EXPECT_NE(r.action, UpdateAction::partial_rebuild);
+    EXPECT_EQ(check_tree<double>(mesh.bvh, boxes_of(now), {8, true}), "");
+}
+
+}  // namespace
