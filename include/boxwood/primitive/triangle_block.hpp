@@ -1,0 +1,181 @@
+#pragma once
+// Triangles in blocks of four, structure of arrays, intersected together with the watertight test of
+// primitive/triangle.hpp.
+//
+// Same test, same results: the SIMD kernel performs the scalar test's operations in the same order and
+// precision (shear in float, edge functions in double from exact float products, det = (U + V) + W,
+// t = (U az + V bz + W cz) / det in double), so hit/miss, (u, v) and t agree with intersect_triangle bit
+// for bit. The one thing the scalar code leaves to the compiler is whether the float shear a[kx] - sx a[kz]
+// is fused into one fma: GCC and Clang fuse it whenever FMA instructions are enabled (-mfma, -march=...),
+// so the kernel fuses it exactly when __FMA__ is defined for the including translation unit and otherwise
+// keeps the product rounded (an empty asm stops the compiler from fusing inside the FMA-enabled kernel).
+// Under -ffp-contract=off with -mfma the two may then differ in the last bit of the shear (a rounding-level
+// difference on rays that graze an edge; still watertight, since each vertex is sheared one way only).
+// The same holds for the double sum that gives t (see t_numerator), which matters where cancellation is
+// strong (rays starting on the surface).
+//
+// Padding lanes (a leaf whose size is not a multiple of four) hold copies of a point, (p, p, p), whose edge
+// functions are all exactly zero, so det == 0 and the lane never hits; their prim is invalid_id.
+#include <cstddef>
+#include <cstdint>
+#include <span>
+
+#include "boxwood/math/ray.hpp"
+#include "boxwood/primitive/triangle.hpp"
+#include "boxwood/simd/cpu.hpp"
+
+#if BOXWOOD_X86
+#include <immintrin.h>
+#endif
+
+namespace boxwood {
+
+struct alignas(16) TriangleBlock {
+    static constexpr std::size_t lanes = 4;
+    float p[3][3][lanes];  // p[vertex][axis][lane]
+    std::uint32_t prim[lanes];  // the caller's triangle index, or invalid_id for a padding lane
+
+    [[nodiscard]] Triangle<float> triangle(std::size_t lane) const {
+        auto vertex = [&](std::size_t k) { return Vec3<float>{p[k][0][lane], p[k][1][lane], p[k][2][lane]}; };
+        return {vertex(0), vertex(1), vertex(2)};
+    }
+    void set(std::size_t lane, const Triangle<float>& tri, std::uint32_t id) {
+        const Vec3<float>* v[3] = {&tri.p0, &tri.p1, &tri.p2};
+        for (std::size_t k = 0; k < 3; ++k)
+            for (std::size_t a = 0; a < 3; ++a) p[k][a][lane] = (*v[k])[a];
+        prim[lane] = id;
+    }
+    [[nodiscard]] std::uint32_t count() const {
+        std::uint32_t n = 0;
+        for (std::uint32_t id : prim) n += id != invalid_id;
+        return n;
+    }
+};
+
+static_assert(sizeof(TriangleBlock) == 160, "a block of four triangles is 160 bytes");
+
+// Packs tris into blocks: ceil(size / 4) of them, padding lanes repeating tris[0].p0 as a point.
+inline void pack_triangle_blocks(std::span<const Triangle<float>> tris, std::span<const std::uint32_t> ids,
+                                 TriangleBlock* out) {
+    const std::size_t n = tris.size();
+    for (std::size_t b = 0; b * TriangleBlock::lanes < n; ++b)
+        for (std::size_t l = 0; l < TriangleBlock::lanes; ++l) {
+            const std::size_t i = b * TriangleBlock::lanes + l;
+            if (i < n) out[b].set(l, tris[i], ids[i]);
+            else out[b].set(l, {tris[0].p0, tris[0].p0, tris[0].p0}, invalid_id);
+        }
+}
+
+// The lanes of a block that the ray hits within (tmin, tmax): bit l of the result for lane l, with t, u, v.
+struct BlockHits {
+    unsigned mask = 0;
+    float t[TriangleBlock::lanes], u[TriangleBlock::lanes], v[TriangleBlock::lanes];
+
+    // The nearest hit lane, the lowest lane among equal t (so ties go to the earlier triangle, as in the
+    // scalar leaf loop). Requires mask != 0.
+    [[nodiscard]] unsigned nearest() const {
+        unsigned best = unsigned(__builtin_ctz(mask));
+        for (unsigned m = mask & (mask - 1); m; m &= m - 1) {
+            const unsigned l = unsigned(__builtin_ctz(m));
+            if (t[l] < t[best]) best = l;
+        }
+        return best;
+    }
+};
+
+// Reference kernel: the scalar test lane by lane.
+[[nodiscard]] inline BlockHits intersect_block_scalar(const WatertightRay<float>& r, const TriangleBlock& block,
+                                                      float tmin, float tmax) {
+    BlockHits h;
+    for (unsigned l = 0; l < TriangleBlock::lanes; ++l) {
+        TriangleHit<float> th;
+        if (intersect_triangle(r, block.triangle(l), tmin, tmax, th)) {
+            h.mask |= 1u << l;
+            h.t[l] = th.t;
+            h.u[l] = th.u;
+            h.v[l] = th.v;
+        }
+    }
+    return h;
+}
+
+#if BOXWOOD_X86
+namespace detail {
+// a - s * b in float, fused or not as the scalar test is (see the header comment).
+BOXWOOD_TARGET_AVX2 inline __m128 shear(__m128 a, __m128 s, __m128 b) {
+#ifdef __FMA__
+    return _mm_fnmadd_ps(s, b, a);
+#else
+    __m128 p = _mm_mul_ps(s, b);
+    asm("" : "+x"(p));
+    return _mm_sub_ps(a, p);
+#endif
+}
+
+// U az + V bz + W cz as the scalar test computes it: with FMA enabled, GCC fuses that expression into
+// fma(W, cz, fma(U, az, V bz)) (checked on 4 * 10^5 hits starting on the surface, where cancellation makes
+// every rounding show); without, three rounded products summed left to right.
+BOXWOOD_TARGET_AVX2 inline __m256d t_numerator(__m256d U, __m256d V, __m256d W, __m256d az, __m256d bz, __m256d cz) {
+#ifdef __FMA__
+    return _mm256_fmadd_pd(W, cz, _mm256_fmadd_pd(U, az, _mm256_mul_pd(V, bz)));
+#else
+    __m256d p = _mm256_mul_pd(U, az), q = _mm256_mul_pd(V, bz), r = _mm256_mul_pd(W, cz);
+    asm("" : "+x"(p), "+x"(q), "+x"(r));
+    return _mm256_add_pd(_mm256_add_pd(p, q), r);
+#endif
+}
+
+// Per-ray broadcasts for the block kernel, made once per ray.
+struct BlockRay {
+    int kx, ky, kz;
+    float ox, oy, oz, sx, sy, sz;
+    explicit BlockRay(const WatertightRay<float>& r)
+        : kx(r.kx), ky(r.ky), kz(r.kz), ox(r.org[std::size_t(r.kx)]), oy(r.org[std::size_t(r.ky)]),
+          oz(r.org[std::size_t(r.kz)]), sx(r.sx), sy(r.sy), sz(r.sz) {}
+};
+}  // namespace detail
+
+// The four lanes at once: float shear in SSE, edge functions and t in AVX double.
+BOXWOOD_TARGET_AVX2 inline unsigned intersect_block_avx2(const detail::BlockRay& r, const TriangleBlock& block,
+                                                         float tmin, float tmax, __m128& t_out, __m128& u_out,
+                                                         __m128& v_out) {
+    const __m128 ox = _mm_set1_ps(r.ox), oy = _mm_set1_ps(r.oy), oz = _mm_set1_ps(r.oz);
+    const __m128 sx = _mm_set1_ps(r.sx), sy = _mm_set1_ps(r.sy);
+    __m256d X[3], Y[3], Z[3];
+    for (int k = 0; k < 3; ++k) {
+        const __m128 dx = _mm_sub_ps(_mm_load_ps(block.p[k][r.kx]), ox);
+        const __m128 dy = _mm_sub_ps(_mm_load_ps(block.p[k][r.ky]), oy);
+        const __m128 dz = _mm_sub_ps(_mm_load_ps(block.p[k][r.kz]), oz);
+        X[k] = _mm256_cvtps_pd(detail::shear(dx, sx, dz));
+        Y[k] = _mm256_cvtps_pd(detail::shear(dy, sy, dz));
+        Z[k] = _mm256_cvtps_pd(dz);
+    }
+    // Products of floats are exact in double, so a plain difference is the correctly rounded edge function.
+    const __m256d U = _mm256_sub_pd(_mm256_mul_pd(X[2], Y[1]), _mm256_mul_pd(Y[2], X[1]));
+    const __m256d V = _mm256_sub_pd(_mm256_mul_pd(X[0], Y[2]), _mm256_mul_pd(Y[0], X[2]));
+    const __m256d W = _mm256_sub_pd(_mm256_mul_pd(X[1], Y[0]), _mm256_mul_pd(Y[1], X[0]));
+    const __m256d zero = _mm256_setzero_pd();
+    const __m256d any_neg = _mm256_or_pd(_mm256_or_pd(_mm256_cmp_pd(U, zero, _CMP_LT_OQ), _mm256_cmp_pd(V, zero, _CMP_LT_OQ)),
+                                         _mm256_cmp_pd(W, zero, _CMP_LT_OQ));
+    const __m256d any_pos = _mm256_or_pd(_mm256_or_pd(_mm256_cmp_pd(U, zero, _CMP_GT_OQ), _mm256_cmp_pd(V, zero, _CMP_GT_OQ)),
+                                         _mm256_cmp_pd(W, zero, _CMP_GT_OQ));
+    const __m256d det = _mm256_add_pd(_mm256_add_pd(U, V), W);
+    const unsigned inside = unsigned(_mm256_movemask_pd(_mm256_and_pd(any_neg, any_pos))) ^ 0xFu;
+    const unsigned nonzero = unsigned(_mm256_movemask_pd(_mm256_cmp_pd(det, zero, _CMP_NEQ_UQ)));
+    unsigned mask = inside & nonzero;
+    if (!mask) return 0;
+    const __m256d szd = _mm256_set1_pd(double(r.sz));
+    const __m256d az = _mm256_mul_pd(szd, Z[0]), bz = _mm256_mul_pd(szd, Z[1]), cz = _mm256_mul_pd(szd, Z[2]);
+    const __m256d inv_det = _mm256_div_pd(_mm256_set1_pd(1.0), det);
+    const __m256d num = detail::t_numerator(U, V, W, az, bz, cz);
+    const __m128 t = _mm256_cvtpd_ps(_mm256_mul_pd(num, inv_det));
+    const __m128 in_range = _mm_and_ps(_mm_cmp_ps(t, _mm_set1_ps(tmin), _CMP_GT_OQ), _mm_cmp_ps(t, _mm_set1_ps(tmax), _CMP_LT_OQ));
+    mask &= unsigned(_mm_movemask_ps(in_range));
+    t_out = t;
+    u_out = _mm256_cvtpd_ps(_mm256_mul_pd(V, inv_det));
+    v_out = _mm256_cvtpd_ps(_mm256_mul_pd(W, inv_det));
+    return mask;
+}
+#endif
+
+}  // namespace boxwood

@@ -1,0 +1,203 @@
+#pragma once
+// Single-ray traversal of wide BVHs (WideNode<8>, WideNode<4>, CompressedWideNode) with leaves of
+// triangle blocks: closest hit and any hit, in AVX-512, AVX2 + FMA and portable scalar versions chosen at
+// run time.
+//
+// The algorithm is traverse/ray_single.hpp's, widened as in Wald, Benthin and Boulos, "Getting Rid of
+// Packets" (RT 2008) and Embree's BVH8 kernels: one slab test for all children of a node (per-ray near and
+// far plane rows chosen by the ray's octant, so no per-child min/max), hit children visited nearest first
+// (the nearest is taken at once, the others pushed farthest first), popped entries culled against the
+// current tmax. Boxes are clipped against tmax widened by 2 gamma(3) for the reason given in
+// ray_single.hpp, and the leaf test is the block form of the watertight test, so results equal the binary
+// path's (the same t, (u, v) and hit/miss; the same prim except between exact ties).
+//
+// Every kernel is one body (traverse/wide_kernel.inl) compiled per ISA with target attributes, so users
+// compile without -march and still get AVX-512 where the CPU has it; `Isa` forces one (tests, benchmarks).
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+
+#include "boxwood/build/config.hpp"
+#include "boxwood/math/ray.hpp"
+#include "boxwood/math/ray_box.hpp"
+#include "boxwood/node/wide.hpp"
+#include "boxwood/primitive/triangle_block.hpp"
+#include "boxwood/simd/cpu.hpp"
+
+namespace boxwood {
+
+namespace detail {
+// What the slab test needs of a ray, with the near and far plane rows of its octant.
+struct WideRay {
+    float org[3], inv[3];
+    int near_row[3], far_row[3];
+    explicit WideRay(const Ray<float>& ray) {
+        const RayBoxPrecomputed<float> rb(ray);
+        for (int a = 0; a < 3; ++a) {
+            org[a] = rb.org[std::size_t(a)];
+            inv[a] = rb.inv_dir[std::size_t(a)];
+            near_row[a] = a + 3 * rb.octant[a];
+            far_row[a] = a + 3 * (1 - rb.octant[a]);
+        }
+    }
+};
+
+// ------------------------------------------------------------------------------------ portable scalar
+namespace wide_scalar {
+#define BOXWOOD_WIDE_TARGET
+template <std::size_t N>
+struct Lanes {
+    struct vf {
+        float v[N];
+    };
+    template <class F>
+    static vf map(F&& f) {
+        vf r;
+        for (std::size_t l = 0; l < N; ++l) r.v[l] = f(l);
+        return r;
+    }
+    static vf set1(float x) { return map([&](std::size_t) { return x; }); }
+    static vf sub(vf a, vf b) { return map([&](std::size_t l) { return a.v[l] - b.v[l]; }); }
+    static vf mul(vf a, vf b) { return map([&](std::size_t l) { return a.v[l] * b.v[l]; }); }
+    static vf max(vf a, vf b) { return map([&](std::size_t l) { return a.v[l] > b.v[l] ? a.v[l] : b.v[l]; }); }
+    static vf min(vf a, vf b) { return map([&](std::size_t l) { return a.v[l] < b.v[l] ? a.v[l] : b.v[l]; }); }
+    static vf select_negative(vf x, vf if_neg, vf if_not) {
+        return map([&](std::size_t l) { return x.v[l] < 0.0f ? if_neg.v[l] : if_not.v[l]; });
+    }
+    static unsigned le(vf a, vf b) {
+        unsigned m = 0;
+        for (std::size_t l = 0; l < N; ++l) m |= unsigned(a.v[l] <= b.v[l]) << l;
+        return m;
+    }
+    static void store(float* p, vf a) {
+        for (std::size_t l = 0; l < N; ++l) p[l] = a.v[l];
+    }
+    static vf row(const WideNode<N>& n, int r) { return map([&](std::size_t l) { return n.bounds[r][l]; }); }
+    static vf row(const CompressedWideNode& n, int r) {
+        return map([&](std::size_t l) { return n.decode(std::size_t(r), l); });
+    }
+    static unsigned valid(const WideNode<N>&) { return (1u << N) - 1; }
+    static unsigned valid(const CompressedWideNode& n) { return n.valid; }
+};
+struct BlockRayScalar {
+    explicit BlockRayScalar(const WatertightRay<float>&) {}
+};
+using BlockRay = BlockRayScalar;
+inline void leaf_test(const BlockRay&, const WatertightRay<float>& wr, const TriangleBlock& b, float tmin, float tmax,
+                      BlockHits& h) {
+    h = intersect_block_scalar(wr, b, tmin, tmax);
+}
+#include "boxwood/traverse/wide_kernel.inl"
+#undef BOXWOOD_WIDE_TARGET
+}  // namespace wide_scalar
+
+#if BOXWOOD_X86
+// -------------------------------------------------------------------------------------- AVX2 + FMA
+namespace wide_avx2 {
+#define BOXWOOD_WIDE_TARGET BOXWOOD_TARGET_AVX2
+// The ops both SIMD families share, for 8 lanes (ymm) and 4 lanes (xmm).
+template <std::size_t N>
+struct Lanes;
+
+template <>
+struct Lanes<8> {
+    using vf = __m256;
+    BOXWOOD_TARGET_AVX2 static vf set1(float x) { return _mm256_set1_ps(x); }
+    BOXWOOD_TARGET_AVX2 static vf sub(vf a, vf b) { return _mm256_sub_ps(a, b); }
+    BOXWOOD_TARGET_AVX2 static vf mul(vf a, vf b) { return _mm256_mul_ps(a, b); }
+    BOXWOOD_TARGET_AVX2 static vf max(vf a, vf b) { return _mm256_max_ps(a, b); }  // a > b ? a : b
+    BOXWOOD_TARGET_AVX2 static vf min(vf a, vf b) { return _mm256_min_ps(a, b); }  // a < b ? a : b
+    BOXWOOD_TARGET_AVX2 static vf select_negative(vf x, vf if_neg, vf if_not) {
+        return _mm256_blendv_ps(if_not, if_neg, _mm256_cmp_ps(x, _mm256_setzero_ps(), _CMP_LT_OQ));
+    }
+    BOXWOOD_TARGET_AVX2 static unsigned le(vf a, vf b) {
+        return unsigned(_mm256_movemask_ps(_mm256_cmp_ps(a, b, _CMP_LE_OQ)));
+    }
+    BOXWOOD_TARGET_AVX2 static void store(float* p, vf a) { _mm256_store_ps(p, a); }
+    BOXWOOD_TARGET_AVX2 static vf row(const WideNode<8>& n, int r) { return _mm256_load_ps(n.bounds[r]); }
+    // origin + q * 2^e: the product is exact, so this rounds once like CompressedWideNode::decode.
+    BOXWOOD_TARGET_AVX2 static vf row(const CompressedWideNode& n, int r) {
+        const int a = r % 3;
+        const __m256 q = _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(n.q[r]))));
+        const __m256 s = _mm256_castsi256_ps(_mm256_set1_epi32((n.exponent[a] + 127) << 23));
+        return _mm256_fmadd_ps(q, s, _mm256_set1_ps(n.origin[a]));
+    }
+    static unsigned valid(const WideNode<8>&) { return 0xFFu; }
+    static unsigned valid(const CompressedWideNode& n) { return n.valid; }
+};
+
+template <>
+struct Lanes<4> {
+    using vf = __m128;
+    BOXWOOD_TARGET_AVX2 static vf set1(float x) { return _mm_set1_ps(x); }
+    BOXWOOD_TARGET_AVX2 static vf sub(vf a, vf b) { return _mm_sub_ps(a, b); }
+    BOXWOOD_TARGET_AVX2 static vf mul(vf a, vf b) { return _mm_mul_ps(a, b); }
+    BOXWOOD_TARGET_AVX2 static vf max(vf a, vf b) { return _mm_max_ps(a, b); }
+    BOXWOOD_TARGET_AVX2 static vf min(vf a, vf b) { return _mm_min_ps(a, b); }
+    BOXWOOD_TARGET_AVX2 static vf select_negative(vf x, vf if_neg, vf if_not) {
+        return _mm_blendv_ps(if_not, if_neg, _mm_cmp_ps(x, _mm_setzero_ps(), _CMP_LT_OQ));
+    }
+    BOXWOOD_TARGET_AVX2 static unsigned le(vf a, vf b) { return unsigned(_mm_movemask_ps(_mm_cmp_ps(a, b, _CMP_LE_OQ))); }
+    BOXWOOD_TARGET_AVX2 static void store(float* p, vf a) { _mm_store_ps(p, a); }
+    BOXWOOD_TARGET_AVX2 static vf row(const WideNode<4>& n, int r) { return _mm_load_ps(n.bounds[r]); }
+    static unsigned valid(const WideNode<4>&) { return 0xFu; }
+};
+
+BOXWOOD_TARGET_AVX2 inline void leaf_test(const BlockRay& br, const WatertightRay<float>&, const TriangleBlock& b,
+                                          float tmin, float tmax, BlockHits& h) {
+    __m128 t, u, v;
+    h.mask = intersect_block_avx2(br, b, tmin, tmax, t, u, v);
+    if (h.mask) {
+        _mm_storeu_ps(h.t, t);
+        _mm_storeu_ps(h.u, u);
+        _mm_storeu_ps(h.v, v);
+    }
+}
+#include "boxwood/traverse/wide_kernel.inl"
+#undef BOXWOOD_WIDE_TARGET
+}  // namespace wide_avx2
+
+// -------------------------------------------------------------------------------------------- AVX-512
+// The same vocabulary on the same registers; compares write mask registers directly (no movemask).
+namespace wide_avx512 {
+#define BOXWOOD_WIDE_TARGET BOXWOOD_TARGET_AVX512
+template <std::size_t N>
+struct Lanes;
+template <>
+struct Lanes<8> : wide_avx2::Lanes<8> {
+    BOXWOOD_TARGET_AVX512 static unsigned le(vf a, vf b) { return unsigned(_mm256_cmp_ps_mask(a, b, _CMP_LE_OQ)); }
+    BOXWOOD_TARGET_AVX512 static vf select_negative(vf x, vf if_neg, vf if_not) {
+        return _mm256_mask_blend_ps(_mm256_cmp_ps_mask(x, _mm256_setzero_ps(), _CMP_LT_OQ), if_not, if_neg);
+    }
+};
+template <>
+struct Lanes<4> : wide_avx2::Lanes<4> {
+    BOXWOOD_TARGET_AVX512 static unsigned le(vf a, vf b) { return unsigned(_mm_cmp_ps_mask(a, b, _CMP_LE_OQ)); }
+};
+using wide_avx2::leaf_test;
+#include "boxwood/traverse/wide_kernel.inl"
+#undef BOXWOOD_WIDE_TARGET
+}  // namespace wide_avx512
+#endif
+}  // namespace detail
+
+// A wide kernel: closest hit into `hit` (returns false) or any hit (returns whether found), over nodes
+// (root nodes[0]) and leaf blocks; hit.prim is the block's caller index.
+template <class Node>
+using WideKernel = bool (*)(const Node* nodes, const TriangleBlock* blocks, const Ray<float>& ray, Hit<float>& hit,
+                            TraversalCounters* counters);
+
+// The kernel for `isa` (resolved: `best` is the widest the CPU runs; a forced ISA it lacks throws).
+template <class Node, bool AnyHit>
+[[nodiscard]] WideKernel<Node> wide_kernel(Isa isa = Isa::best) {
+    using Lanes = detail::wide_scalar::Lanes<Node::width>;
+    switch (resolve(isa)) {
+#if BOXWOOD_X86
+        case Isa::avx512: return &detail::wide_avx512::wide_kernel<detail::wide_avx512::Lanes<Node::width>, Node, AnyHit>;
+        case Isa::avx2: return &detail::wide_avx2::wide_kernel<detail::wide_avx2::Lanes<Node::width>, Node, AnyHit>;
+#endif
+        default: return &detail::wide_scalar::wide_kernel<Lanes, Node, AnyHit>;
+    }
+}
+
+}  // namespace boxwood

@@ -1,0 +1,112 @@
+// The wide traversal kernel, one body for every instruction set: traverse/wide.hpp includes this file
+// once per ISA, inside a namespace that defines `Lanes<N>` (the N-lane vector vocabulary), `leaf_test`
+// and the macro BOXWOOD_WIDE_TARGET (the function attribute that compiles the body for that ISA), in the
+// manner of Embree's per-ISA kernels. No include guard: it is meant to be included several times.
+
+// Slab distances of a node's children, as math/ray_box.hpp computes them for one box (same operations,
+// same order, same NaN rules), so the wide traversal is exactly as conservative as the binary one.
+template <class L, class Node>
+BOXWOOD_WIDE_TARGET inline unsigned hit_children(const Node& node, const WideRay& r, const typename L::vf* org,
+                                                 const typename L::vf* inv, typename L::vf tmin,
+                                                 typename L::vf box_tmax, typename L::vf& tn) {
+    using vf = typename L::vf;
+    const vf ahead = L::set1(1.0f + 2.0f * gamma_bound<float>(3));
+    const vf behind = L::set1(1.0f - 2.0f * gamma_bound<float>(3));
+    vf t0[3], t1[3];
+    for (int a = 0; a < 3; ++a) {
+        t0[a] = L::mul(L::sub(L::row(node, r.near_row[a]), org[a]), inv[a]);
+        t1[a] = L::mul(L::sub(L::row(node, r.far_row[a]), org[a]), inv[a]);
+    }
+    tn = L::max(t0[2], L::max(t0[1], L::max(t0[0], tmin)));  // a NaN candidate keeps the accumulator
+    // ray_box.hpp widens each far distance t by f(t) = t (1 +- 2 gamma(3)) before taking the minimum; f (with
+    // its rounding) is non-decreasing, so widening the minimum instead gives the same bits for one multiply.
+    const vf t1_min = L::min(t1[2], L::min(t1[1], L::min(t1[0], L::set1(std::numeric_limits<float>::infinity()))));
+    const vf tf = L::min(L::mul(t1_min, L::select_negative(t1_min, behind, ahead)), box_tmax);
+    return L::le(tn, tf) & L::valid(node);
+}
+
+// Closest hit (AnyHit false: fills `hit`, returns false) or any hit (returns whether one was found).
+template <class L, class Node, bool AnyHit>
+BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blocks, const Ray<float>& ray,
+                                     Hit<float>& hit, TraversalCounters* counters) {
+    using vf = typename L::vf;
+    constexpr std::size_t N = Node::width;
+    const WideRay r(ray);
+    const WatertightRay<float> wr(ray);
+    const BlockRay br(wr);
+    const float tmin = ray.tmin;
+    float tmax = ray.tmax;
+    // The box interval ends at tmax widened by 2 gamma(3), as in traverse/ray_single.hpp (see there why).
+    constexpr float widen = 2.0f * gamma_bound<float>(3);
+    auto box_tmax = [&tmax] { return tmax * (tmax < 0.0f ? 1.0f - widen : 1.0f + widen); };
+    const vf org[3] = {L::set1(r.org[0]), L::set1(r.org[1]), L::set1(r.org[2])};
+    const vf inv[3] = {L::set1(r.inv[0]), L::set1(r.inv[1]), L::set1(r.inv[2])};
+    const vf vtmin = L::set1(tmin);
+
+    struct Entry {
+        std::uint32_t word;
+        float t;
+    };
+    // Each visited inner node pushes at most N - 1 children and the path holds at most max_tree_depth + 1
+    // nodes (the collapse checks the depth), so the stack never holds more than this.
+    Entry stack[(N - 1) * (max_tree_depth + 1)];
+    std::size_t size = 0;
+    std::uint32_t word = 0;  // the root: always an inner node
+    for (;;) {
+        if (!wide::is_leaf(word)) {
+            const Node& node = nodes[word];
+            if (counters) ++counters->nodes_visited;
+            vf tn;
+            unsigned mask = hit_children<L>(node, r, org, inv, vtmin, L::set1(box_tmax()), tn);
+            if (mask) {
+                if ((mask & (mask - 1)) == 0) {
+                    word = node.child[__builtin_ctz(mask)];
+                    continue;
+                }
+                // Nearest child next, the others pushed farthest first (insertion sort: at most N entries).
+                alignas(32) float t[N];
+                L::store(t, tn);
+                Entry hits[N];
+                std::size_t k = 0;
+                for (; mask; mask &= mask - 1) {
+                    const unsigned l = unsigned(__builtin_ctz(mask));
+                    Entry e{node.child[l], t[l]};
+                    std::size_t j = k++;
+                    for (; j > 0 && hits[j - 1].t < e.t; --j) hits[j] = hits[j - 1];
+                    hits[j] = e;
+                }
+                for (std::size_t j = 0; j + 1 < k; ++j) stack[size++] = hits[j];
+                word = hits[k - 1].word;
+                continue;
+            }
+        } else {
+            if (counters) ++counters->nodes_visited;
+            const std::uint32_t first = wide::leaf_first(word), end = first + wide::leaf_count(word);
+            for (std::uint32_t b = first; b < end; ++b) {
+                if (counters) counters->prims_tested += blocks[b].count();
+                BlockHits h;
+                leaf_test(br, wr, blocks[b], tmin, tmax, h);
+                if (!h.mask) continue;
+                if constexpr (AnyHit) {
+                    return true;
+                } else {
+                    const unsigned l = h.nearest();
+                    tmax = h.t[l];
+                    hit.t = h.t[l];
+                    hit.u = h.u[l];
+                    hit.v = h.v[l];
+                    hit.prim = blocks[b].prim[l];
+                }
+            }
+        }
+        // Pop the next child that can still hold something nearer than the current tmax.
+        for (;;) {
+            if (size == 0) return false;
+            const Entry e = stack[--size];
+            if (e.t <= box_tmax()) {
+                word = e.word;
+                break;
+            }
+        }
+    }
+}
