@@ -6,7 +6,7 @@ find_package(nanobind CONFIG REQUIRED)
 
 # One source per capability (see src/common.hpp); float and double trees compile in parallel.
 nanobind_add_module(_core NB_STATIC src/core.cpp src/threads.cpp src/mesh_bvh_f32.cpp src/mesh_bvh_f64.cpp
-                    src/serialize.cpp)
+                    src/serialize.cpp src/queries_f32.cpp src/queries_f64.cpp src/scene.cpp src/dynamic_tree.cpp)
 target_link_libraries(_core PRIVATE boxwood::boxwood)
 # A source install is tuned for the machine it is built on; portable wheels are a later issue's work.
 option(BOXWOOD_NATIVE "Compile the extension for the building machine's CPU (-march=native)" ON)

@@ -1,11 +1,18 @@
 #pragma once
-// A triangle mesh's BVH together with its triangles in leaf order: what ray kernels read.
+// A triangle mesh's BVH together with its triangles in leaf order, and, for float meshes, the 8-wide SIMD
+// form of the same tree: what every query reads. Ray queries on a MeshBvh use the wide form when it is
+// there (the default for float) and the binary tree otherwise; the other queries (closest point, overlap,
+// collision...) read the binary tree.
 #include <span>
+#include <type_traits>
 #include <vector>
 
 #include "boxwood/build/builder.hpp"
 #include "boxwood/parallel/thread_pool.hpp"
 #include "boxwood/primitive/triangle.hpp"
+#include "boxwood/traverse/batch.hpp"
+#include "boxwood/traverse/ray_single.hpp"
+#include "boxwood/wide_mesh_bvh.hpp"
 
 namespace boxwood {
 
@@ -15,9 +22,31 @@ struct MeshBvh {
     // triangles[i] is the caller's triangle bvh.prim_ids[i]. One per reference: a spatial split build
     // lists some triangles more than once, so there may be more of these than the caller's triangles.
     std::vector<Triangle<T>> triangles;
+    // Float meshes: bvh collapsed to 8-wide nodes over 4-triangle blocks (wide_mesh_bvh.hpp), built by
+    // build_mesh_bvh unless the recipe turns it off, and rebuilt by whatever changes bvh or triangles
+    // (refit, update, load) through refresh_wide. Always empty for double.
+    WideMeshBvh<WideNode<8>> wide;
 
-    [[nodiscard]] std::size_t bytes() const { return bvh.bytes() + triangles.size() * sizeof(Triangle<T>); }
+    [[nodiscard]] std::size_t bytes() const {
+        return bvh.bytes() + triangles.size() * sizeof(Triangle<T>) + wide.bytes();
+    }
 };
+
+// The wide form of a float mesh's tree, with a chosen node type and collapse settings.
+template <class Node = WideNode<8>>
+[[nodiscard]] WideMeshBvh<Node> build_wide_mesh_bvh(const MeshBvh<float>& mesh, const WideCollapseConfig<Node>& config = {},
+                                                    ThreadPool* pool = nullptr) {
+    return build_wide_mesh_bvh<Node>(mesh.bvh, std::span<const Triangle<float>>(mesh.triangles), config, pool);
+}
+
+// Rebuilds mesh.wide from mesh.bvh and mesh.triangles (float; a no-op for double), or clears it when
+// `enabled` is false. Call after changing either.
+template <class T>
+void refresh_wide(MeshBvh<T>& mesh, ThreadPool* pool = nullptr, bool enabled = true) {
+    if constexpr (std::is_same_v<T, float>) {
+        mesh.wide = enabled ? build_wide_mesh_bvh<WideNode<8>>(mesh, {}, pool) : WideMeshBvh<WideNode<8>>{};
+    }
+}
 
 // Boxes of triangles: the builders' input.
 template <class T>
@@ -46,7 +75,45 @@ template <class T>
     parallel_for(pool, 0, refs, 1 << 14, [&](std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i) out.triangles[i] = tris[out.bvh.prim_ids[i]];
     });
+    refresh_wide(out, pool, recipe.wide);
     return out;
+}
+
+// Ray queries on a mesh: the 8-wide SIMD kernels (the widest ISA the CPU runs) where mesh.wide is built, the
+// binary traversal otherwise. Both give the same hits (the same watertight test; see tests/cpp/test_wide_*);
+// counters count the nodes of whichever tree ran.
+template <class T>
+[[nodiscard]] Hit<T> intersect(const MeshBvh<T>& mesh, const Ray<T>& ray, TraversalCounters* counters = nullptr) {
+    if constexpr (std::is_same_v<T, float>) {
+        if (!mesh.wide.empty()) return intersect(mesh.wide, ray, counters);
+    }
+    return intersect(mesh.bvh, std::span<const Triangle<T>>(mesh.triangles), ray, counters);
+}
+
+template <class T>
+[[nodiscard]] bool occluded(const MeshBvh<T>& mesh, const Ray<T>& ray, TraversalCounters* counters = nullptr) {
+    if constexpr (std::is_same_v<T, float>) {
+        if (!mesh.wide.empty()) return occluded(mesh.wide, ray, counters);
+    }
+    return occluded(mesh.bvh, std::span<const Triangle<T>>(mesh.triangles), ray, counters);
+}
+
+template <class T>
+void intersect_batch(const MeshBvh<T>& mesh, std::span<const Ray<T>> rays, std::span<Hit<T>> hits, ThreadPool* pool,
+                     const BatchOptions& options = {}, std::span<TraversalCounters> counters = {}) {
+    if constexpr (std::is_same_v<T, float>) {
+        if (!mesh.wide.empty()) return intersect_batch(mesh.wide, rays, hits, pool, options, counters);
+    }
+    intersect_batch(mesh.bvh, std::span<const Triangle<T>>(mesh.triangles), rays, hits, pool, options, counters);
+}
+
+template <class T>
+void occluded_batch(const MeshBvh<T>& mesh, std::span<const Ray<T>> rays, std::span<bool> result, ThreadPool* pool,
+                    const BatchOptions& options = {}, std::span<TraversalCounters> counters = {}) {
+    if constexpr (std::is_same_v<T, float>) {
+        if (!mesh.wide.empty()) return occluded_batch(mesh.wide, rays, result, pool, options, counters);
+    }
+    occluded_batch(mesh.bvh, std::span<const Triangle<T>>(mesh.triangles), rays, result, pool, options, counters);
 }
 
 }  // namespace boxwood

@@ -145,8 +145,7 @@ public:
                 const std::uint32_t id = tlas_.prim_ids[s];
                 const Instance& inst = instances_[id];
                 if (!(inst.mask & mask)) continue;
-                const Hit<T> h = boxwood::intersect(inst.mesh->bvh, std::span<const Triangle<T>>(inst.mesh->triangles),
-                                                    object_ray(inst, ray), counters);
+                const Hit<T> h = boxwood::intersect(*inst.mesh, object_ray(inst, ray), counters);
                 if (h.found() && h.t < ray.tmax) {
                     ray.tmax = h.t;
                     best = {h.t, id, h.prim, h.u, h.v};
@@ -164,8 +163,7 @@ public:
             for (std::uint32_t s = begin; s < end; ++s) {
                 const Instance& inst = instances_[tlas_.prim_ids[s]];
                 if (!(inst.mask & mask)) continue;
-                if (boxwood::occluded(inst.mesh->bvh, std::span<const Triangle<T>>(inst.mesh->triangles),
-                                      object_ray(inst, ray), counters))
+                if (boxwood::occluded(*inst.mesh, object_ray(inst, ray), counters))
                     return found = true;
             }
             return false;

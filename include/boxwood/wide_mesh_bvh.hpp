@@ -1,7 +1,8 @@
 #pragma once
 // A triangle mesh's wide BVH: wide (or compressed wide) nodes over blocks of four triangles, built from a
-// MeshBvh<float> by the greedy collapse, with single-ray and batch queries that mirror traverse/batch.hpp.
-// Float only: double-precision meshes keep the binary path.
+// binary mesh BVH by the greedy collapse, with single-ray and batch queries that mirror traverse/batch.hpp.
+// Float only: double-precision meshes keep the binary path. A float MeshBvh (mesh_bvh.hpp) carries one of
+// these (WideNode<8>) and its ray queries use it.
 #include <cstddef>
 #include <cstdint>
 #include <span>
@@ -10,7 +11,7 @@
 #include <vector>
 
 #include "boxwood/build/wide_collapse.hpp"
-#include "boxwood/mesh_bvh.hpp"
+#include "boxwood/bvh.hpp"
 #include "boxwood/node/wide.hpp"
 #include "boxwood/parallel/thread_pool.hpp"
 #include "boxwood/primitive/triangle_block.hpp"
@@ -34,12 +35,16 @@ struct WideMeshBvh {
 template <class Node>
 using WideCollapseConfig = typename WideCollapse<Node::width>::Config;
 
-// Collapses mesh.bvh (see build/wide_collapse.hpp) and packs its leaves into triangle blocks.
+// Collapses `bvh` (see build/wide_collapse.hpp) and packs its leaves into triangle blocks; `triangles` are
+// in bvh's leaf order (triangles[i] is the caller's bvh.prim_ids[i]), as MeshBvh stores them.
 template <class Node = WideNode<8>>
-[[nodiscard]] WideMeshBvh<Node> build_wide_mesh_bvh(const MeshBvh<float>& mesh, const WideCollapseConfig<Node>& config = {},
+[[nodiscard]] WideMeshBvh<Node> build_wide_mesh_bvh(const BinaryBvh<float>& bvh, std::span<const Triangle<float>> triangles,
+                                                    const WideCollapseConfig<Node>& config = {},
                                                     ThreadPool* pool = nullptr) {
     constexpr std::size_t N = Node::width;
-    WideBvh<N> tree = WideCollapse<N>::collapse(mesh.bvh, config);
+    if (triangles.size() != bvh.prim_ids.size())
+        throw std::invalid_argument("build_wide_mesh_bvh: need one triangle per primitive slot of the tree");
+    WideBvh<N> tree = WideCollapse<N>::collapse(bvh, config);
     WideMeshBvh<Node> out;
     if (tree.empty()) return out;
     // Leaves in node order get consecutive blocks; a leaf's triangles come from the mesh by caller index.
@@ -57,15 +62,19 @@ template <class Node = WideNode<8>>
             node.child[l] = wide::leaf_word(blocks, nb);
             blocks += nb;
         }
-    std::vector<std::uint32_t> slot_of(mesh.bvh.prim_ids.size());
-    for (std::size_t slot = 0; slot < slot_of.size(); ++slot) slot_of[mesh.bvh.prim_ids[slot]] = std::uint32_t(slot);
+    // Caller id -> a slot holding that triangle (a spatial split tree lists some ids in several slots, all
+    // holding the same triangle).
+    std::uint32_t max_id = 0;
+    for (const std::uint32_t id : bvh.prim_ids) max_id = id > max_id ? id : max_id;
+    std::vector<std::uint32_t> slot_of(std::size_t(max_id) + 1);
+    for (std::size_t slot = 0; slot < bvh.prim_ids.size(); ++slot) slot_of[bvh.prim_ids[slot]] = std::uint32_t(slot);
     out.blocks.resize(blocks);
     parallel_for(pool, 0, leaves.size(), 1 << 12, [&](std::size_t b, std::size_t e) {
         Triangle<float> tris[wide::max_leaf_count];
         for (std::size_t i = b; i < e; ++i) {
             const Leaf& leaf = leaves[i];
             const std::span<const std::uint32_t> ids(tree.prim_ids.data() + leaf.first_id, leaf.count);
-            for (std::size_t k = 0; k < ids.size(); ++k) tris[k] = mesh.triangles[slot_of[ids[k]]];
+            for (std::size_t k = 0; k < ids.size(); ++k) tris[k] = triangles[slot_of[ids[k]]];
             pack_triangle_blocks(std::span<const Triangle<float>>(tris, leaf.count), ids, out.blocks.data() + leaf.first_block);
         }
     });
@@ -78,6 +87,54 @@ template <class Node = WideNode<8>>
         out.nodes = std::move(tree.nodes);
     }
     return out;
+}
+
+// Refit: the same tree over moved triangles (caller order: tris[id] is triangle id). Every block's lanes are
+// reloaded from `tris` by the ids they hold and every child box is recomputed, children before parents (a
+// reverse pre-order walk, whatever order the nodes are stored in). Uncompressed nodes only: a compressed
+// tree is re-encoded from an uncompressed one.
+template <std::size_t N>
+void refit_wide(WideMeshBvh<WideNode<N>>& bvh, std::span<const Triangle<float>> tris, ThreadPool* pool = nullptr) {
+    if (bvh.empty()) return;
+    parallel_for(pool, 0, bvh.blocks.size(), 1 << 12, [&](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) {
+            TriangleBlock& block = bvh.blocks[i];
+            const std::uint32_t first = block.prim[0];
+            for (std::size_t l = 0; l < TriangleBlock::lanes; ++l) {
+                const std::uint32_t id = block.prim[l];
+                if (id != invalid_id) block.set(l, tris[id], id);
+                else block.set(l, {tris[first].p0, tris[first].p0, tris[first].p0}, invalid_id);  // padding point
+            }
+        }
+    });
+    std::vector<std::uint32_t> order;
+    order.reserve(bvh.nodes.size());
+    std::vector<std::uint32_t> stack{0};
+    while (!stack.empty()) {
+        const std::uint32_t n = stack.back();
+        stack.pop_back();
+        order.push_back(n);
+        for (std::size_t l = 0; l < N; ++l) {
+            const std::uint32_t w = bvh.nodes[n].child[l];
+            if (w != wide::empty_child && !wide::is_leaf(w)) stack.push_back(w);
+        }
+    }
+    for (auto it = order.rbegin(); it != order.rend(); ++it) {
+        WideNode<N>& node = bvh.nodes[*it];
+        for (std::size_t l = 0; l < N; ++l) {
+            const std::uint32_t w = node.child[l];
+            if (w == wide::empty_child) continue;
+            Aabb<float> box;
+            if (wide::is_leaf(w)) {
+                for (std::uint32_t b = wide::leaf_first(w), e = b + wide::leaf_count(w); b < e; ++b)
+                    for (std::size_t k = 0; k < TriangleBlock::lanes; ++k)
+                        if (bvh.blocks[b].prim[k] != invalid_id) box.extend(bvh.blocks[b].triangle(k).bounds());
+            } else {
+                box = bvh.nodes[w].union_box();
+            }
+            node.set_box(l, box);
+        }
+    }
 }
 
 // Closest hit; isa forces a kernel family (default: the widest the CPU runs).

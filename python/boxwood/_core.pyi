@@ -1,6 +1,7 @@
 """boxwood's C++ core (use the boxwood package, not this module directly)"""
 
-from typing import Annotated
+from collections.abc import Sequence
+from typing import Annotated, overload
 
 import numpy
 from numpy.typing import NDArray
@@ -36,9 +37,14 @@ class MeshBvhF32:
 
     def set_recipe(self, builder: str | None, optimizer: str | None, quality: str | None, settings: dict, build_ms: float, threads: int) -> None: ...
 
-    def to_bytes(self, metadata: str) -> bytes: ...
+    def move_vertices(self, vertices: Annotated[NDArray, dict(device='cpu', writable=False)], faces: Annotated[NDArray, dict(device='cpu', writable=False)], repair: bool, refit_threshold: float, rebuild_threshold: float, partial_max_fraction: float, partial_min_share: float, threads: object | None) -> object:
+        """
+        Refit to new vertices (same faces); with repair, refit and repair by the update policy
+        """
 
-    def save(self, path: str, metadata: str) -> None: ...
+    def to_bytes(self, metadata: object) -> bytes: ...
+
+    def save(self, path: str, metadata: object) -> None: ...
 
     @staticmethod
     def from_buffer(buffer: object) -> tuple:
@@ -63,9 +69,14 @@ class MeshBvhF64:
 
     def set_recipe(self, builder: str | None, optimizer: str | None, quality: str | None, settings: dict, build_ms: float, threads: int) -> None: ...
 
-    def to_bytes(self, metadata: str) -> bytes: ...
+    def move_vertices(self, vertices: Annotated[NDArray, dict(device='cpu', writable=False)], faces: Annotated[NDArray, dict(device='cpu', writable=False)], repair: bool, refit_threshold: float, rebuild_threshold: float, partial_max_fraction: float, partial_min_share: float, threads: object | None) -> object:
+        """
+        Refit to new vertices (same faces); with repair, refit and repair by the update policy
+        """
 
-    def save(self, path: str, metadata: str) -> None: ...
+    def to_bytes(self, metadata: object) -> bytes: ...
+
+    def save(self, path: str, metadata: object) -> None: ...
 
     @staticmethod
     def from_buffer(buffer: object) -> tuple:
@@ -82,3 +93,151 @@ def file_info(buffer: object) -> dict:
 
 def file_info_path(path: str) -> dict:
     """The header of a BVH file (header checks only)."""
+
+@overload
+def closest_point(bvh: MeshBvhF32, points: Annotated[NDArray, dict(device='cpu', writable=False)], max_distance: float, threads: object | None) -> tuple: ...
+
+@overload
+def closest_point(bvh: MeshBvhF64, points: Annotated[NDArray, dict(device='cpu', writable=False)], max_distance: float, threads: object | None) -> tuple:
+    """
+    (distance, prim_id, point, u, v) of the closest point of the mesh to each point
+    """
+
+@overload
+def nearest(bvh: MeshBvhF32, points: Annotated[NDArray, dict(device='cpu', writable=False)], k: int, max_distance: float, threads: object | None) -> tuple: ...
+
+@overload
+def nearest(bvh: MeshBvhF64, points: Annotated[NDArray, dict(device='cpu', writable=False)], k: int, max_distance: float, threads: object | None) -> tuple:
+    """
+    (prim ids (n, k), distances (n, k)) of the k nearest triangles to each point
+    """
+
+@overload
+def signed_distance(bvh: MeshBvhF32, points: Annotated[NDArray, dict(device='cpu', writable=False)], sign: str, faces: Annotated[NDArray, dict(device='cpu', writable=False)] | None, vertex_count: int, beta: float, parity_rays: int, inside: bool, threads: object | None) -> object: ...
+
+@overload
+def signed_distance(bvh: MeshBvhF64, points: Annotated[NDArray, dict(device='cpu', writable=False)], sign: str, faces: Annotated[NDArray, dict(device='cpu', writable=False)] | None, vertex_count: int, beta: float, parity_rays: int, inside: bool, threads: object | None) -> object:
+    """Signed distances (negative inside), or inside flags with inside=True"""
+
+@overload
+def overlap_box(bvh: MeshBvhF32, lo: Annotated[NDArray, dict(device='cpu', writable=False)], hi: Annotated[NDArray, dict(device='cpu', writable=False)], threads: object | None) -> tuple: ...
+
+@overload
+def overlap_box(bvh: MeshBvhF64, lo: Annotated[NDArray, dict(device='cpu', writable=False)], hi: Annotated[NDArray, dict(device='cpu', writable=False)], threads: object | None) -> tuple:
+    """
+    (offsets, prim ids): the triangles meeting each closed box, in compressed rows
+    """
+
+@overload
+def overlap_sphere(bvh: MeshBvhF32, centers: Annotated[NDArray, dict(device='cpu', writable=False)], radii: Annotated[NDArray, dict(device='cpu', writable=False)], threads: object | None) -> tuple: ...
+
+@overload
+def overlap_sphere(bvh: MeshBvhF64, centers: Annotated[NDArray, dict(device='cpu', writable=False)], radii: Annotated[NDArray, dict(device='cpu', writable=False)], threads: object | None) -> tuple:
+    """
+    (offsets, prim ids): the triangles meeting each closed ball, in compressed rows
+    """
+
+@overload
+def frustum(bvh: MeshBvhF32, planes: Annotated[NDArray, dict(device='cpu', writable=False)] | None, view_projection: Annotated[NDArray, dict(device='cpu', writable=False)] | None, depth: str) -> object: ...
+
+@overload
+def frustum(bvh: MeshBvhF64, planes: Annotated[NDArray, dict(device='cpu', writable=False)] | None, view_projection: Annotated[NDArray, dict(device='cpu', writable=False)] | None, depth: str) -> object:
+    """Sorted ids of the triangles inside or crossing a frustum"""
+
+@overload
+def intersect_all(bvh: MeshBvhF32, origins: Annotated[NDArray, dict(device='cpu', writable=False)], directions: Annotated[NDArray, dict(device='cpu', writable=False)], tmin: Annotated[NDArray, dict(device='cpu', writable=False)], tmax: Annotated[NDArray, dict(device='cpu', writable=False)], max_hits: int, threads: object | None) -> tuple: ...
+
+@overload
+def intersect_all(bvh: MeshBvhF64, origins: Annotated[NDArray, dict(device='cpu', writable=False)], directions: Annotated[NDArray, dict(device='cpu', writable=False)], tmin: Annotated[NDArray, dict(device='cpu', writable=False)], tmax: Annotated[NDArray, dict(device='cpu', writable=False)], max_hits: int, threads: object | None) -> tuple:
+    """
+    (offsets, t, prim ids, u, v, totals): every hit of each ray, in t order
+    """
+
+@overload
+def collide(a: MeshBvhF32, b: MeshBvhF32, transform: Sequence[float] | None, first_only: bool, self: bool, faces: Annotated[NDArray, dict(device='cpu', writable=False)] | None, threads: object | None) -> object: ...
+
+@overload
+def collide(a: MeshBvhF64, b: MeshBvhF64, transform: Sequence[float] | None, first_only: bool, self: bool, faces: Annotated[NDArray, dict(device='cpu', writable=False)] | None, threads: object | None) -> object:
+    """(K, 2) ids of intersecting triangle pairs"""
+
+@overload
+def distance(a: MeshBvhF32, b: MeshBvhF32, transform: Sequence[float] | None, threads: object | None) -> dict: ...
+
+@overload
+def distance(a: MeshBvhF64, b: MeshBvhF64, transform: Sequence[float] | None, threads: object | None) -> dict:
+    """
+    Minimum distance between two meshes, the closest points (in a's frame) and their triangles
+    """
+
+class SceneF32:
+    def __init__(self) -> None: ...
+
+    def add(self, bvh: MeshBvhF32, transform: Sequence[float] | None, mask: int) -> int: ...
+
+    def set_transform(self, id: int, transform: Sequence[float] | None) -> None: ...
+
+    def set_mask(self, id: int, mask: int) -> None: ...
+
+    def remove(self, id: int) -> None: ...
+
+    def commit(self, threads: object | None) -> None: ...
+
+    def intersect(self, origins: Annotated[NDArray, dict(device='cpu', writable=False)], directions: Annotated[NDArray, dict(device='cpu', writable=False)], tmin: Annotated[NDArray, dict(device='cpu', writable=False)], tmax: Annotated[NDArray, dict(device='cpu', writable=False)], mask: int, threads: object | None) -> tuple: ...
+
+    def occluded(self, origins: Annotated[NDArray, dict(device='cpu', writable=False)], directions: Annotated[NDArray, dict(device='cpu', writable=False)], tmin: Annotated[NDArray, dict(device='cpu', writable=False)], tmax: Annotated[NDArray, dict(device='cpu', writable=False)], mask: int, threads: object | None) -> object: ...
+
+    def closest_point(self, points: Annotated[NDArray, dict(device='cpu', writable=False)], max_distance: float, mask: int, threads: object | None) -> tuple: ...
+
+    def overlap_box(self, lo: Annotated[NDArray, dict(device='cpu', writable=False)], hi: Annotated[NDArray, dict(device='cpu', writable=False)], mask: int, threads: object | None) -> tuple: ...
+
+    def overlap_sphere(self, centers: Annotated[NDArray, dict(device='cpu', writable=False)], radii: Annotated[NDArray, dict(device='cpu', writable=False)], mask: int, threads: object | None) -> tuple: ...
+
+    def __len__(self) -> int: ...
+
+class SceneF64:
+    def __init__(self) -> None: ...
+
+    def add(self, bvh: MeshBvhF64, transform: Sequence[float] | None, mask: int) -> int: ...
+
+    def set_transform(self, id: int, transform: Sequence[float] | None) -> None: ...
+
+    def set_mask(self, id: int, mask: int) -> None: ...
+
+    def remove(self, id: int) -> None: ...
+
+    def commit(self, threads: object | None) -> None: ...
+
+    def intersect(self, origins: Annotated[NDArray, dict(device='cpu', writable=False)], directions: Annotated[NDArray, dict(device='cpu', writable=False)], tmin: Annotated[NDArray, dict(device='cpu', writable=False)], tmax: Annotated[NDArray, dict(device='cpu', writable=False)], mask: int, threads: object | None) -> tuple: ...
+
+    def occluded(self, origins: Annotated[NDArray, dict(device='cpu', writable=False)], directions: Annotated[NDArray, dict(device='cpu', writable=False)], tmin: Annotated[NDArray, dict(device='cpu', writable=False)], tmax: Annotated[NDArray, dict(device='cpu', writable=False)], mask: int, threads: object | None) -> object: ...
+
+    def closest_point(self, points: Annotated[NDArray, dict(device='cpu', writable=False)], max_distance: float, mask: int, threads: object | None) -> tuple: ...
+
+    def overlap_box(self, lo: Annotated[NDArray, dict(device='cpu', writable=False)], hi: Annotated[NDArray, dict(device='cpu', writable=False)], mask: int, threads: object | None) -> tuple: ...
+
+    def overlap_sphere(self, centers: Annotated[NDArray, dict(device='cpu', writable=False)], radii: Annotated[NDArray, dict(device='cpu', writable=False)], mask: int, threads: object | None) -> tuple: ...
+
+    def __len__(self) -> int: ...
+
+class DynamicTree:
+    def __init__(self, margin: float) -> None: ...
+
+    def insert(self, lo: Annotated[NDArray, dict(device='cpu', writable=False)], hi: Annotated[NDArray, dict(device='cpu', writable=False)]) -> object: ...
+
+    def remove(self, handles: Annotated[NDArray[numpy.int64], dict(shape=(None,), device='cpu', writable=False)]) -> None: ...
+
+    def move(self, handles: Annotated[NDArray[numpy.int64], dict(shape=(None,), device='cpu', writable=False)], lo: Annotated[NDArray, dict(device='cpu', writable=False)], hi: Annotated[NDArray, dict(device='cpu', writable=False)]) -> object: ...
+
+    def query(self, lo: Annotated[NDArray, dict(device='cpu', writable=False)], hi: Annotated[NDArray, dict(device='cpu', writable=False)]) -> tuple: ...
+
+    def pairs(self) -> object: ...
+
+    def box(self, handle: int) -> tuple: ...
+
+    def rebuild(self, threads: object | None) -> None: ...
+
+    def height(self) -> int: ...
+
+    def check(self) -> "std::__cxx11::basic_string<char, std::char_traits<char>, std::allocator<char> >": ...
+
+    def __len__(self) -> int: ...

@@ -8,6 +8,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from . import _core
+from .results import ClosestPoints
 
 __all__ = ["BVH", "Hit", "Hits", "BUILDERS", "OPTIMIZERS", "QUALITIES", "load"]
 
@@ -125,6 +126,34 @@ def _interval(value, n: int, name: str) -> np.ndarray:
     return arr
 
 
+def _rows3(a, name: str) -> np.ndarray:
+    """(n, 3) float rows (integers are converted to float64); a single (3,) row is read as n = 1."""
+    arr = _as_array(a, name)
+    if arr.dtype.kind in "iub":
+        arr = arr.astype(np.float64)
+    if arr.ndim == 1 and arr.shape == (3,):
+        arr = arr[None, :]
+    return _as_n3(arr, name, "f")
+
+
+def _radii(value, n: int) -> np.ndarray:
+    return _interval(value, n, "radii")
+
+
+def _placement(transform) -> tuple[float, ...] | None:
+    """A (3, 4) [M | t] or (4, 4) affine matrix (last row 0 0 0 1) as 12 row-major values; None: identity."""
+    if transform is None:
+        return None
+    m = np.asarray(_as_array(transform, "transform"), dtype=np.float64)
+    if m.shape == (4, 4):
+        if not np.array_equal(m[3], [0.0, 0.0, 0.0, 1.0]):
+            raise ValueError("transform: a (4, 4) matrix must be affine (last row 0, 0, 0, 1)")
+        m = m[:3]
+    if m.shape != (3, 4):
+        raise ValueError(f"transform must have shape (3, 4) or (4, 4), got {m.shape}")
+    return tuple(float(x) for x in m.ravel())
+
+
 def _threads(threads) -> int | None:
     if threads is None:
         return None
@@ -162,20 +191,37 @@ class BVH:
         builder: the construction algorithm, one of ``BUILDERS``: ``"binned_sah"`` (binned surface area
             heuristic, the default), ``"sweep_sah"`` (full sweep SAH: best SAH, slower), ``"lbvh"`` (Morton
             codes and a radix tree: fastest build), ``"ploc"`` (locally-ordered clustering: near-sweep quality
-            at near-LBVH speed). LBVH and PLOC leaves are then collapsed by the SAH.
+            at near-LBVH speed), ``"spatial_split"`` (SBVH, Stich et al. 2009: binned SAH that may also cut
+            triangles' references at planes, listing a triangle in several leaves; best for long, thin or
+            overlapping triangles), ``"hlbvh"`` (Morton clusters under a binned SAH top, LBVH inside). LBVH,
+            HLBVH and PLOC leaves are then collapsed by the SAH.
         optimize: ``None`` or one of ``OPTIMIZERS``: ``"reinsertion"`` (moves subtrees to where the SAH cost
-            drops most; slower build, faster tracing), and ``"treelet"`` where the core has it.
+            drops most; slower build, faster tracing) or ``"treelet"`` (Karras & Aila 2013: rebuilds small
+            treelets of the tree optimally by dynamic programming, then the SAH leaf collapse).
         quality: a preset that picks builder and optimizer: ``"fast"`` (lbvh), ``"balanced"`` (binned_sah),
             ``"high"`` (sweep_sah + reinsertion). An explicit ``builder`` or ``optimize`` overrides it.
         dtype: the tree's precision: ``None`` (default) follows ``vertices``: float64 vertices build a float64
             tree (coordinates, hit distances and barycentrics in double), anything else a float32 tree.
             ``np.float32`` rounds float64 vertices once and traces faster (see docs/python/inputs.md).
-        bin_count: SAH bins per axis (binned_sah; 2..64, default 24).
+        bin_count: SAH bins per axis, 2..64, default 24 (binned_sah; spatial_split's object splits; hlbvh's
+            SAH top over the clusters).
         min_leaf_size, max_leaf_size: leaves hold between these many triangles (default 1 and 8); in between,
-            the SAH decides (all builders: LBVH and PLOC through the leaf collapse).
+            the SAH decides (min_leaf_size: binned_sah, sweep_sah, spatial_split; max_leaf_size: every
+            builder, LBVH, HLBVH and PLOC through the leaf collapse).
         traversal_cost, intersection_cost: the SAH cost constants, in units of one triangle test (default 1, 1).
         search_radius: PLOC's neighbour search radius (default 16: larger is slower and better).
-        morton_bits: 30 or 63, the Morton code length for lbvh and ploc (default 30).
+        morton_bits: 30 or 63, the Morton code length for lbvh, ploc and hlbvh (default 30).
+        spatial_bin_count: spatial_split's bins per axis for spatial splits, 2..64 (default 32).
+        alpha: spatial_split tries spatial splits where the object split's children overlap by more than
+            alpha times the root's surface area, in [0, 1] (default 1e-5; 0: everywhere).
+        max_growth: spatial_split's reference budget: at most (1 + max_growth) times the triangles, >= 0
+            (default 0.3).
+        unsplit: spatial_split's reference unsplitting (undo a cut that does not pay; default True).
+        top_bits: hlbvh's cluster size: the Morton code's high bits naming a cluster, 3..30 (default 15).
+        treelet_leaves: the treelet optimizer's leaves per treelet, 3..8 (default 7; work grows as 3^n).
+        treelet_iterations: its rounds over the tree, >= 1 (default 3).
+        min_subtree_prims: its first round roots treelets only at nodes with at least this many triangles
+            below (>= 1, default 7; doubled every round).
         threads: None for the whole pool (see ``boxwood.set_num_threads``), or at most this many threads.
 
     Raises:
@@ -184,24 +230,34 @@ class BVH:
         TypeError: a wrong dtype.
 
     Zero-area triangles are accepted and never reported as hit. A BVH may be queried from many Python threads
-    at once; it is saved with ``save`` / ``to_bytes`` and pickles through the same bytes.
+    at once; it is saved with ``save`` / ``to_bytes`` and pickles through the same bytes. It keeps a copy of
+    ``faces`` (the index buffer; saved with it) for ``refit``, ``update``, pseudonormal signs and
+    self-collision; vertex positions are not kept (the tree's triangles hold them).
     """
 
     def __init__(self, vertices, faces, builder: str | None = None, *, optimize: str | None = None,
                  quality: str | None = None, dtype=None, bin_count: int | None = None,
                  min_leaf_size: int | None = None, max_leaf_size: int | None = None,
                  traversal_cost: float | None = None, intersection_cost: float | None = None,
-                 search_radius: int | None = None, morton_bits: int | None = None, threads: int | None = None):
-        if optimize == "treelet" and "treelet" not in OPTIMIZERS:
-            raise ValueError("optimize='treelet' (treelet restructuring) is not available yet; use 'reinsertion'")
+                 search_radius: int | None = None, morton_bits: int | None = None,
+                 spatial_bin_count: int | None = None, alpha: float | None = None, max_growth: float | None = None,
+                 unsplit: bool | None = None, top_bits: int | None = None, treelet_leaves: int | None = None,
+                 treelet_iterations: int | None = None, min_subtree_prims: int | None = None,
+                 threads: int | None = None):
         settings = {k: v for k, v in dict(bin_count=bin_count, min_leaf_size=min_leaf_size,
                                           max_leaf_size=max_leaf_size, traversal_cost=traversal_cost,
                                           intersection_cost=intersection_cost, search_radius=search_radius,
-                                          morton_bits=morton_bits).items() if v is not None}
+                                          morton_bits=morton_bits, spatial_bin_count=spatial_bin_count, alpha=alpha,
+                                          max_growth=max_growth, unsplit=unsplit, top_bits=top_bits,
+                                          treelet_leaves=treelet_leaves, treelet_iterations=treelet_iterations,
+                                          min_subtree_prims=min_subtree_prims).items() if v is not None}
         v = _as_n3(vertices, "vertices", "f")
         f = _as_n3(faces, "faces", "iu")
         impl = _IMPLS[_tree_dtype(dtype, v)]
         self._impl = impl(v, f, builder, optimize, quality, settings, _threads(threads))
+        # Indices were checked against len(v) by the build, so they fit uint32 whenever the vertices do.
+        self._faces: np.ndarray | None = np.array(f, dtype=np.uint32 if len(v) < 2**32 else np.int64)
+        self._vertex_count = len(v)
         self._recipe: dict[str, Any] | None = dict(builder=builder, optimize=optimize, quality=quality,
                                                    settings=settings)
 
@@ -297,12 +353,166 @@ class BVH:
         self._impl.occluded(o, d, lo, hi, out, _threads(threads), None)
         return out
 
+    # ---- point, region and ray-all queries (include/boxwood/query/) ----
+
+    def closest_point(self, points, max_distance: float = np.inf, threads: int | None = None) -> ClosestPoints:
+        """The closest point of the mesh to each point, within ``max_distance`` (inclusive).
+
+        Args:
+            points: (n, 3) float32 or float64 array (or one (3,) point), read in place, rounded to the tree's dtype.
+            max_distance: search radius (>= 0); points farther than it from the mesh report a miss.
+            threads: as for ``intersect``.
+
+        Returns:
+            :class:`ClosestPoints` with ``distance``, ``prim_id``, ``point``, ``u``, ``v`` (inf / -1 / NaN / 0
+            on a miss). Ties between triangles at the same distance go to either.
+
+        Raises:
+            ValueError naming the first non-finite point, or a negative max_distance.
+        """
+        return ClosestPoints(*_core.closest_point(self._impl, _rows3(points, "points"), float(max_distance),
+                                                  _threads(threads)))
+
+    def nearest(self, points, k: int, max_distance: float = np.inf,
+                threads: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The k triangles nearest to each point (distance from the point to the triangle).
+
+        Returns:
+            (prim_ids, distances): (n, k) int32 ids and (n, k) distances (BVH dtype), nearest first; slots
+            past the triangles within ``max_distance`` hold -1 and inf.
+
+        Not available on ``spatial_split`` trees (ValueError: they list some triangles twice).
+        """
+        return _core.nearest(self._impl, _rows3(points, "points"), int(k), float(max_distance), _threads(threads))
+
+    def signed_distance(self, points, sign: str = "winding", beta: float = 2.0, parity_rays: int = 3,
+                        threads: int | None = None) -> np.ndarray:
+        """Distance from each point to the mesh, negative inside: an (n,) array of the BVH's dtype.
+
+        The magnitude is the closest-point distance; ``sign`` picks how inside is decided:
+
+        - ``"winding"`` (default): generalized winding number >= 1/2 (fast winding numbers, Barill et al.
+          2018). Robust on open meshes, soups and self-intersections; needs consistently oriented faces.
+          ``beta`` (> 0, default 2) trades accuracy for speed; ``inf`` sums every triangle exactly.
+        - ``"pseudonormal"``: the angle-weighted pseudonormal at the closest feature (Baerentzen & Aanaes
+          2005). Exact and cheapest on closed, consistently oriented manifolds; wrong beyond holes. Uses the
+          faces the BVH keeps (files saved by this version store them too).
+        - ``"parity"``: an odd number of crossings along ``parity_rays`` (odd, 1..7) fixed rays, by majority.
+          Orientation-free on closed meshes; unreliable on open ones.
+
+        Points on the surface report +0. Not available on ``spatial_split`` trees (ValueError).
+        """
+        return _core.signed_distance(self._impl, _rows3(points, "points"), sign, self._faces, self._vertex_count,
+                                     float(beta), int(parity_rays), False, _threads(threads))
+
+    def contains(self, points, sign: str = "winding", beta: float = 2.0, parity_rays: int = 3,
+                 threads: int | None = None) -> np.ndarray:
+        """Whether each point is inside the mesh: an (n,) bool array, decided by ``sign`` as in
+        ``signed_distance`` (winding and parity skip the distance, so this is cheaper)."""
+        return _core.signed_distance(self._impl, _rows3(points, "points"), sign, self._faces, self._vertex_count,
+                                     float(beta), int(parity_rays), True, _threads(threads))
+
+    def overlap_box(self, lo, hi, threads: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The triangles meeting each closed box [lo, hi] (the triangle itself, not its box; touching counts).
+
+        Args:
+            lo, hi: (m, 3) corners (or one (3,) box), lo <= hi on every axis.
+
+        Returns:
+            (offsets, prim_ids): box i's triangles are ``prim_ids[offsets[i]:offsets[i+1]]``, ascending;
+            offsets is (m + 1,) int64, prim_ids int32.
+
+        Raises:
+            ValueError naming the first box that is not finite or has lo > hi.
+        """
+        return _core.overlap_box(self._impl, _rows3(lo, "lo"), _rows3(hi, "hi"), _threads(threads))
+
+    def overlap_sphere(self, centers, radii, threads: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The triangles meeting each closed ball (centers[i], radii[i]): (offsets, prim_ids) as for
+        ``overlap_box``. ``centers`` is (m, 3) (or (3,)), ``radii`` a scalar or (m,), finite and >= 0."""
+        c = _rows3(centers, "centers")
+        return _core.overlap_sphere(self._impl, c, _radii(radii, len(c)), _threads(threads))
+
+    def frustum(self, planes=None, view_projection=None, depth: str = "opengl") -> np.ndarray:
+        """Sorted int32 ids of the triangles inside or crossing a view frustum (exact: triangles are clipped).
+
+        Give either ``planes``, a (6, 4) array of half-spaces (nx, ny, nz, d) with n.p + d >= 0 inside (any six
+        planes), or ``view_projection``, a (4, 4) matrix M with clip = M @ (x, y, z, 1) (column vectors, as
+        NumPy writes it), whose planes are extracted as Gribb & Hartmann describe; ``depth`` is its clip depth
+        range: ``"opengl"`` (-w <= z <= w) or ``"zero_to_one"`` (Direct3D, Vulkan, Metal).
+        """
+        if (planes is None) == (view_projection is None):
+            raise ValueError("frustum needs exactly one of planes or view_projection")
+        p = None if planes is None else _as_array(planes, "planes")
+        m = None if view_projection is None else _as_array(view_projection, "view_projection")
+        return _core.frustum(self._impl, p, m, depth)
+
+    def intersect_all(self, origins, directions=None, tmin=0.0, tmax=np.inf, max_hits: int | None = None,
+                      threads: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every hit of each ray within (tmin, tmax), nearest first (for thickness, parity, depth peeling).
+
+        Arguments as for ``intersect``; ``max_hits`` keeps at most that many per ray (None: all).
+
+        Returns:
+            (offsets, t, prim_id): ray i's hits are entries ``offsets[i]:offsets[i+1]`` of t (BVH dtype) and
+            prim_id (int32), in t order. A ray through an edge shared by two triangles may report both.
+
+        Not available on ``spatial_split`` trees (ValueError).
+        """
+        o, d, lo, hi = self._rays(origins, directions, tmin, tmax)
+        cap = 2**62 if max_hits is None else int(max_hits)
+        offsets, t, prim, _u, _v, _total = _core.intersect_all(self._impl, o, d, lo, hi, cap, _threads(threads))
+        return offsets, t, prim
+
+    # ---- moving geometry (include/boxwood/update/) ----
+
+    def refit(self, vertices, threads: int | None = None) -> None:
+        """Moves the mesh to new vertex positions (same faces): every box is recomputed, the topology kept.
+
+        Cheap (one pass) but the tree degrades as triangles move away from their neighbours; ``update``
+        decides when to rebuild. Queries running meanwhile finish on the old geometry; a :class:`Scene`
+        that holds this BVH keeps the geometry it was added with (add it again to pick up the new one).
+
+        Raises:
+            ValueError naming the first non-finite vertex or out-of-range index; for a spatial_split tree.
+        """
+        self._impl.move_vertices(_as_n3(vertices, "vertices", "f"), self._require_faces("refit"), False,
+                                 1.0, 1.0, 0.0, 1.0, _threads(threads))
+
+    def update(self, vertices, refit_threshold: float = 1.2, rebuild_threshold: float = 3.0,
+               partial_max_fraction: float = 0.25, partial_min_share: float = 0.6,
+               threads: int | None = None) -> dict:
+        """Moves the mesh to new vertex positions and repairs the tree as far as its SAH cost says.
+
+        The tree is refitted; if its SAH cost grew by more than ``refit_threshold`` times the cost at the
+        last build, the subtrees that degraded are rebuilt (covering at most ``partial_max_fraction`` of the
+        triangles and holding at least ``partial_min_share`` of the growth), and past ``rebuild_threshold``
+        (or when the growth is spread out) the whole tree is rebuilt (LBVH + leaf collapse). Growth is measured
+        against the tree as built; passing other thresholds than the last call makes the current tree the
+        new reference.
+
+        Returns:
+            dict: ``action`` (``"refit"``, ``"partial"`` or ``"rebuild"``), ``cost_before``,
+            ``cost_after_refit``, ``cost_after``, ``refit_ms``, ``measure_ms``, ``rebuild_ms``,
+            ``rebuilt_subtrees``, ``rebuilt_primitives``.
+        """
+        return self._impl.move_vertices(_as_n3(vertices, "vertices", "f"), self._require_faces("update"), True,
+                                        float(refit_threshold), float(rebuild_threshold), float(partial_max_fraction),
+                                        float(partial_min_share), _threads(threads))
+
+    def _require_faces(self, what: str) -> np.ndarray:
+        if self._faces is None:
+            raise ValueError(f"{what} needs the mesh's faces, which this BVH's file did not store; build it again")
+        return self._faces
+
     # ---- measures ----
 
     def stats(self, overlap: bool = False) -> dict:
         """Measures of the built tree.
 
-        Keys: ``builder``; ``optimizer`` (``"none"`` or its name); ``dtype``; ``triangles``; ``sah_cost`` (SAH
+        Keys: ``builder``; ``optimizer`` (``"none"`` or its name); ``dtype``; ``triangles`` (the input's);
+        ``references`` (triangles in the tree's leaves: more than ``triangles`` where spatial splits listed
+        some in several leaves); ``sah_cost`` (SAH
         cost normalised by the root's surface area, with ``traversal_cost`` and ``intersection_cost`` as
         constants: sum over inner nodes of Ct A(n) plus sum over leaves of Ci A(l) N(l), divided by A(root));
         ``nodes``; ``leaves``; ``max_depth``; ``mean_depth`` (over leaves); ``min_leaf_prims``,
@@ -335,10 +545,16 @@ class BVH:
 
     # ---- persistence: one versioned, checksummed binary format (include/boxwood/io/serialize.hpp) ----
 
-    def _metadata(self) -> str:
+    def _metadata(self) -> bytes:
+        """The JSON recipe, then (after a NUL byte) the faces' bytes, little-endian, which the JSON describes."""
         s = self._impl.stats(False)
-        return json.dumps({"format": _FORMAT, "recipe": self._recipe, "build_ms": s["build_ms"],
-                           "threads": s["threads"]})
+        doc = {"format": _FORMAT, "recipe": self._recipe, "build_ms": s["build_ms"], "threads": s["threads"]}
+        blob = b""
+        if self._faces is not None:
+            faces = self._faces.astype(self._faces.dtype.newbyteorder("<"), copy=False)
+            doc["faces"] = {"rows": len(faces), "dtype": faces.dtype.str, "vertices": self._vertex_count}
+            blob = b"\0" + faces.tobytes()
+        return json.dumps(doc).encode("utf-8") + blob
 
     def to_bytes(self) -> bytes:
         """The BVH file's bytes (what ``save`` writes): the tree, its leaf-ordered triangles and its build
@@ -363,10 +579,21 @@ class BVH:
         self = cls.__new__(cls)
         self._impl = impl
         self._recipe = None
+        self._faces, self._vertex_count = None, 0
+        text, _, blob = bytes(meta).partition(b"\0")
         try:
-            doc = json.loads(meta.decode("utf-8")) if meta else None
+            doc = json.loads(text.decode("utf-8")) if text else None
         except (UnicodeDecodeError, json.JSONDecodeError):
             doc = None
+        faces = doc.get("faces") if isinstance(doc, dict) else None
+        if isinstance(faces, dict):
+            try:
+                f = np.frombuffer(blob, dtype=np.dtype(faces["dtype"])).reshape(int(faces["rows"]), 3)
+                if len(f) == len(impl):
+                    self._faces = f.astype(f.dtype.newbyteorder("="), copy=True)
+                    self._vertex_count = int(faces["vertices"])
+            except (KeyError, TypeError, ValueError):
+                pass  # faces unreadable: the queries that need them say so
         if isinstance(doc, dict) and doc.get("format") == _FORMAT and isinstance(doc.get("recipe"), dict):
             r = doc["recipe"]
             impl.set_recipe(r.get("builder"), r.get("optimize"), r.get("quality"), dict(r.get("settings") or {}),

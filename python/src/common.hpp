@@ -8,6 +8,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <vector>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -96,6 +97,23 @@ Strided1D<T> view_n(const AnyArray& a, const char* name, std::size_t n) {
     return {static_cast<const std::uint8_t*>(a.data()), a.stride(0) * std::int64_t(a.itemsize()), kind == Kind::f64};
 }
 
+// ---- results handed to NumPy without a copy ----
+
+// A NumPy array that takes ownership of `v` (rows, or rows x cols when cols > 0). `as` reinterprets the
+// elements: caller ids (uint32 with invalid_id = 2^32 - 1) become int32 with -1 for "none" this way.
+// Call with the GIL held.
+template <class X>
+nb::object to_numpy(std::vector<X>&& v, std::size_t rows, std::size_t cols = 0,
+                    nb::dlpack::dtype as = nb::dtype<X>()) {
+    auto* heap = new std::vector<X>(std::move(v));
+    nb::capsule owner(heap, [](void* p) noexcept { delete static_cast<std::vector<X>*>(p); });
+    const std::size_t shape[2] = {rows, cols};
+    return nb::cast(nb::ndarray<nb::numpy>(heap->data(), cols ? 2 : 1, shape, owner, nullptr, as));
+}
+inline nb::object ids_to_numpy(std::vector<std::uint32_t>&& v, std::size_t rows, std::size_t cols = 0) {
+    return to_numpy(std::move(v), rows, cols, nb::dtype<std::int32_t>());
+}
+
 // ---- build recipes (core.cpp) ----
 
 // The recipe for a builder name, an optimizer name and a quality preset (each optional), with the caller's
@@ -114,5 +132,9 @@ void register_threads(nb::module_& m);
 void register_mesh_bvh_f32(nb::module_& m);  // class MeshBvhF32 (mesh_bvh_f32.cpp)
 void register_mesh_bvh_f64(nb::module_& m);  // class MeshBvhF64 (mesh_bvh_f64.cpp)
 void register_serialize(nb::module_& m);     // file_info (serialize.cpp)
+void register_queries_f32(nb::module_& m);   // point, region, pair and ray-all queries (queries_f32.cpp)
+void register_queries_f64(nb::module_& m);   // the same over MeshBvhF64 (queries_f64.cpp)
+void register_scene(nb::module_& m);         // SceneF32, SceneF64 (scene.cpp)
+void register_dynamic_tree(nb::module_& m);  // DynamicTree (dynamic_tree.cpp)
 
 }  // namespace boxwood::python

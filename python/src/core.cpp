@@ -53,33 +53,66 @@ BuildRecipe<T> make_recipe(const std::optional<std::string>& builder, const std:
         if (!k) throw nb::value_error(("unknown optimizer '" + *optimizer + "'; available: " + joined(optimizer_names)).c_str());
         r.optimizer = *k;
     }
-    const bool sah_top_down = r.builder == BuilderKind::binned_sah || r.builder == BuilderKind::sweep_sah;
-    const bool morton = r.builder == BuilderKind::lbvh || r.builder == BuilderKind::ploc;
+    const BuilderKind b = r.builder;
+    const bool binned = b == BuilderKind::binned_sah, sweep = b == BuilderKind::sweep_sah;
+    const bool spatial = b == BuilderKind::spatial_split, hlbvh = b == BuilderKind::hlbvh;
+    const bool treelet = r.optimizer == OptimizerKind::treelet;
     auto only_for = [&](const std::string& key, bool ok, const char* which) {
-        if (!ok) throw nb::value_error((key + " applies to builder " + which + ", not '" + std::string(name(r.builder)) + "'").c_str());
+        if (!ok) throw nb::value_error((key + " applies to builder " + which + ", not '" + std::string(name(b)) + "'").c_str());
+    };
+    auto count = [](const std::string& key, nb::handle value) {
+        const long n = nb::cast<long>(value);
+        if (n < 0) throw nb::value_error((key + " must be >= 0").c_str());
+        return std::size_t(n);
     };
     for (auto [key_obj, value] : settings) {
         const std::string key = nb::cast<std::string>(key_obj);
         if (key == "bin_count") {
-            only_for(key, r.builder == BuilderKind::binned_sah, "'binned_sah'");
-            r.binned_sah.bin_count = nb::cast<std::size_t>(value);
+            // Object-split bins: the top-down SAH's, the spatial split builder's, and HLBVH's top over clusters.
+            only_for(key, binned || spatial || hlbvh, "'binned_sah', 'spatial_split' or 'hlbvh'");
+            r.binned_sah.bin_count = r.spatial_split.bin_count = r.hlbvh.top_bin_count = count(key, value);
         } else if (key == "min_leaf_size") {
-            only_for(key, sah_top_down, "'binned_sah' or 'sweep_sah'");
-            r.binned_sah.min_leaf_size = r.sweep_sah.min_leaf_size = nb::cast<std::size_t>(value);
+            only_for(key, binned || sweep || spatial, "'binned_sah', 'sweep_sah' or 'spatial_split'");
+            r.binned_sah.min_leaf_size = r.sweep_sah.min_leaf_size = r.spatial_split.min_leaf_size = count(key, value);
         } else if (key == "max_leaf_size") {
-            r.binned_sah.max_leaf_size = r.sweep_sah.max_leaf_size = r.collapse.max_leaf_size = nb::cast<std::size_t>(value);
+            r.binned_sah.max_leaf_size = r.sweep_sah.max_leaf_size = r.spatial_split.max_leaf_size =
+                r.collapse.max_leaf_size = count(key, value);
         } else if (key == "traversal_cost" || key == "intersection_cost") {
             const float c = nb::cast<float>(value);
-            for (SahCost* sah : {&r.binned_sah.sah, &r.sweep_sah.sah, &r.collapse.sah, &r.reinsertion.sah})
+            for (SahCost* sah : {&r.binned_sah.sah, &r.sweep_sah.sah, &r.spatial_split.sah, &r.collapse.sah,
+                                 &r.reinsertion.sah, &r.treelet.collapse.sah})
                 (key == "traversal_cost" ? sah->traversal_cost : sah->intersection_cost) = c;
         } else if (key == "search_radius") {
-            only_for(key, r.builder == BuilderKind::ploc, "'ploc'");
-            r.ploc.search_radius = nb::cast<std::size_t>(value);
+            only_for(key, b == BuilderKind::ploc, "'ploc'");
+            r.ploc.search_radius = count(key, value);
         } else if (key == "morton_bits") {
-            only_for(key, morton, "'lbvh' or 'ploc'");
+            only_for(key, b == BuilderKind::lbvh || b == BuilderKind::ploc || hlbvh, "'lbvh', 'ploc' or 'hlbvh'");
             const long bits = nb::cast<long>(value);
             if (bits != 30 && bits != 63) throw nb::value_error("morton_bits must be 30 or 63");
-            r.lbvh.bits = r.ploc.bits = bits == 30 ? MortonBits::b30 : MortonBits::b63;
+            r.lbvh.bits = r.ploc.bits = r.hlbvh.lbvh.bits = bits == 30 ? MortonBits::b30 : MortonBits::b63;
+        } else if (key == "spatial_bin_count") {
+            only_for(key, spatial, "'spatial_split'");
+            r.spatial_split.spatial_bin_count = count(key, value);
+        } else if (key == "alpha") {
+            only_for(key, spatial, "'spatial_split'");
+            r.spatial_split.alpha = nb::cast<double>(value);
+        } else if (key == "max_growth") {
+            only_for(key, spatial, "'spatial_split'");
+            r.spatial_split.max_growth = nb::cast<double>(value);
+        } else if (key == "unsplit") {
+            only_for(key, spatial, "'spatial_split'");
+            r.spatial_split.unsplit = nb::cast<bool>(value);
+        } else if (key == "top_bits") {
+            only_for(key, hlbvh, "'hlbvh'");
+            const long bits = nb::cast<long>(value);
+            if (bits < 0) throw nb::value_error("top_bits must be in [3, 30]");
+            r.hlbvh.top_bits = unsigned(bits);
+        } else if (key == "treelet_leaves" || key == "treelet_iterations" || key == "min_subtree_prims") {
+            if (!treelet)
+                throw nb::value_error((key + " applies to optimize='treelet', not '" + std::string(name(r.optimizer)) + "'").c_str());
+            const std::size_t n = count(key, value);
+            (key == "treelet_leaves" ? r.treelet.treelet_leaves
+             : key == "treelet_iterations" ? r.treelet.iterations : r.treelet.min_subtree_prims) = n;
         } else {
             throw nb::value_error(("unknown setting '" + key + "'").c_str());
         }
@@ -104,6 +137,10 @@ NB_MODULE(_core, m) {
             PyErr_SetString(PyExc_ValueError, e.what());
         } catch (const bp::OsError& e) {
             PyErr_SetString(PyExc_OSError, e.what());
+        } catch (const std::out_of_range& e) {
+            PyErr_SetString(PyExc_IndexError, e.what());
+        } catch (const std::logic_error& e) {  // e.g. a Scene queried before commit()
+            PyErr_SetString(PyExc_RuntimeError, e.what());
         }
     });
     auto names = [](const auto& table) {
@@ -122,4 +159,8 @@ NB_MODULE(_core, m) {
     bp::register_mesh_bvh_f32(m);
     bp::register_mesh_bvh_f64(m);
     bp::register_serialize(m);
+    bp::register_queries_f32(m);
+    bp::register_queries_f64(m);
+    bp::register_scene(m);
+    bp::register_dynamic_tree(m);
 }

@@ -16,11 +16,70 @@
 
 #include "boxwood/boxwood.hpp"
 #include "boxwood/io/serialize.hpp"
+#include "boxwood/query/signed_distance.hpp"
+#include "boxwood/update/policy.hpp"
 #include "common.hpp"
 
 namespace boxwood::python {
 
 using namespace nb::literals;
+
+// One version of a tree: what queries read. Refit and update make a new one and swap it in, so a query
+// that started on the old one finishes on it, and a Scene holding it (by shared_ptr, aliased to `mesh`)
+// keeps the geometry it was given. What queries derive from the tree is built on first use and kept here.
+template <class T>
+struct MeshState {
+    MeshBvh<T> mesh;
+    std::size_t face_count = 0;  // the caller's triangles; mesh.triangles has one per reference (spatial splits)
+    TreeMetrics metrics;
+
+    // Whether some triangle is listed more than once (a spatial split build).
+    [[nodiscard]] bool has_duplicates() const { return mesh.triangles.size() != face_count; }
+
+    // leaf_slot[caller's id] = one index of it in mesh.triangles.
+    const std::vector<std::uint32_t>& leaf_slots() {
+        std::call_once(slots_once, [&] {
+            leaf_slot.resize(face_count);
+            for (std::size_t i = 0; i < mesh.bvh.prim_ids.size(); ++i) leaf_slot[mesh.bvh.prim_ids[i]] = std::uint32_t(i);
+        });
+        return leaf_slot;
+    }
+    const WindingData<T>& winding(ThreadPool* pool) {
+        std::call_once(winding_once, [&] { winding_data = build_winding_data(mesh, pool); });
+        return winding_data;
+    }
+    // The angle-weighted pseudonormals of faces (the caller's, over vertex_count vertices). Vertex positions
+    // are read back from the leaf-ordered triangles (make_triangles stores a face's vertices in order; a
+    // zero-area face's may be reordered, but it adds nothing to any pseudonormal).
+    // get_faces() returns them (called only the first time).
+    template <class GetFaces>
+    const Pseudonormals<T>& pseudonormals(GetFaces&& get_faces, std::size_t vertex_count, ThreadPool* pool) {
+        std::call_once(normals_once, [&] {
+            const std::vector<std::array<std::int64_t, 3>> faces = get_faces();
+            const MeshTopology topology = build_mesh_topology(vertex_count, faces);
+            std::vector<Vec3<T>> vertices(vertex_count, Vec3<T>(T(0)));
+            for (int pass = 0; pass < 2; ++pass)  // zero-area faces first, so proper faces have the last word
+                for (std::size_t i = 0; i < mesh.triangles.size(); ++i) {
+                    const Triangle<T>& t = mesh.triangles[i];
+                    const bool flat = cross(t.p1 - t.p0, t.p2 - t.p0) == Vec3<T>(T(0));
+                    if (flat != (pass == 0)) continue;
+                    const auto& f = faces[mesh.bvh.prim_ids[i]];
+                    vertices[std::size_t(f[0])] = t.p0, vertices[std::size_t(f[1])] = t.p1, vertices[std::size_t(f[2])] = t.p2;
+                }
+            normals = build_pseudonormals<T>(vertices, topology, pool);
+        });
+        return normals;
+    }
+
+    std::optional<double> epo;  // end-point overlap, guarded by epo_mutex
+    std::mutex epo_mutex;
+
+private:
+    std::once_flag slots_once, winding_once, normals_once;
+    std::vector<std::uint32_t> leaf_slot;
+    WindingData<T> winding_data;
+    Pseudonormals<T> normals;
+};
 
 template <class T>
 class PyMeshBvh {
@@ -44,13 +103,28 @@ public:
         std::vector<Triangle<T>> tris = make_triangles<T>(
             nv, [&](std::size_t i) { return std::array<double, 3>{v(i, 0), v(i, 1), v(i, 2)}; }, nf,
             [&](std::size_t i) { return std::array<std::int64_t, 3>{f(i, 0), f(i, 1), f(i, 2)}; }, p);
-        mesh_ = build_mesh_bvh<T>(tris, recipe_, p);
+        auto state = std::make_shared<MeshState<T>>();
+        state->mesh = build_mesh_bvh<T>(tris, recipe_, p);
+        state->face_count = nf;
         build_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-        metrics_ = compute_metrics(mesh_.bvh, sah());
+        install(std::move(state));
     }
 
     // A loaded tree; the recipe (for stats) is restored by set_recipe from the file's metadata.
-    explicit PyMeshBvh(MeshBvh<T>&& mesh) : mesh_(std::move(mesh)) { metrics_ = compute_metrics(mesh_.bvh, sah()); }
+    explicit PyMeshBvh(MeshBvh<T>&& mesh) {
+        auto state = std::make_shared<MeshState<T>>();
+        state->mesh = std::move(mesh);
+        // Every caller triangle is referenced at least once, so the largest id names the count.
+        for (const std::uint32_t id : state->mesh.bvh.prim_ids) state->face_count = std::max<std::size_t>(state->face_count, id + 1);
+        install(std::move(state));
+    }
+
+    // The tree as it is now; queries hold it for their duration.
+    [[nodiscard]] std::shared_ptr<MeshState<T>> snapshot() const {
+        std::lock_guard lock(*mutex_);
+        return state_;
+    }
+    [[nodiscard]] const BuildRecipe<T>& recipe() const { return recipe_; }
 
     void set_recipe(const std::optional<std::string>& builder, const std::optional<std::string>& optimizer,
                     const std::optional<std::string>& quality, const nb::dict& settings, double build_ms,
@@ -58,7 +132,67 @@ public:
         recipe_ = make_recipe<T>(builder, optimizer, quality, settings);
         build_ms_ = build_ms;
         threads_ = threads;
-        metrics_ = compute_metrics(mesh_.bvh, sah());
+        // A just-loaded tree, not yet shared: its metrics follow the recipe's cost constants.
+        std::lock_guard lock(*mutex_);
+        state_->metrics = compute_metrics(state_->mesh.bvh, sah());
+        policy_.emplace(state_->mesh, policy_config(policy_->config()));
+    }
+
+    // New vertex positions for the same faces (the caller's index buffer, kept by the Python layer): refit
+    // only, or, with a policy config, refit and repair as update/policy.hpp decides. Returns the report.
+    nb::object move_vertices(const AnyArray& vertices, const AnyArray& faces, bool repair, double refit_threshold,
+                             double rebuild_threshold, double partial_max_fraction, double partial_min_share,
+                             nb::handle threads) {
+        const auto v = view_n3<double>(vertices, "vertices", true);
+        const auto f = view_n3<std::int64_t>(faces, "faces", false);
+        const std::size_t nv = vertices.shape(0), nf = faces.shape(0);
+        const std::size_t cap = resolve_threads(threads);
+        const std::shared_ptr<ThreadPool> lease = pool_lease();
+        ThreadPool* p = (cap == 0 ? lease->size() : std::min(cap, lease->size())) > 1 ? lease.get() : nullptr;
+        UpdateReport report;
+        {
+            nb::gil_scoped_release release;
+            std::lock_guard writer(*writer_mutex_);  // one refit at a time; queries go on on the old state
+            const std::shared_ptr<MeshState<T>> old = snapshot();
+            if (nf != old->face_count)
+                throw std::invalid_argument("faces has " + std::to_string(nf) + " rows for a tree of " +
+                                            std::to_string(old->face_count) + " triangles");
+            if (old->has_duplicates())
+                throw std::invalid_argument("refit and update do not support trees that list triangles more than once "
+                                            "(builder 'spatial_split'); rebuild instead");
+            const std::vector<Triangle<T>> tris = make_triangles<T>(
+                nv, [&](std::size_t i) { return std::array<double, 3>{v(i, 0), v(i, 1), v(i, 2)}; }, nf,
+                [&](std::size_t i) { return std::array<std::int64_t, 3>{f(i, 0), f(i, 1), f(i, 2)}; }, p);
+            auto state = std::make_shared<MeshState<T>>();
+            state->mesh = old->mesh;
+            state->face_count = nf;
+            if (repair) {
+                typename UpdatePolicy<T>::Config config = policy_->config();
+                config.refit_threshold = refit_threshold;
+                config.rebuild_threshold = rebuild_threshold;
+                config.partial_max_fraction = partial_max_fraction;
+                config.partial_min_share = partial_min_share;
+                // New thresholds: the tree as it is now becomes the reference that growth is measured against.
+                if (!same_policy(policy_->config(), config)) policy_.emplace(old->mesh, config);
+                report = update<T>(state->mesh, tris, *policy_, p);
+            } else {
+                refit<T>(state->mesh, tris, p);
+            }
+            install(std::move(state));
+        }
+        if (!repair) return nb::none();
+        static constexpr const char* actions[] = {"refit", "partial", "rebuild"};
+        nb::dict d;
+        d["action"] = actions[int(report.action)];
+        d["cost_before"] = report.cost_before;
+        d["cost_after_refit"] = report.cost_after_refit;
+        d["cost_after"] = report.cost_after;
+        d["refit_ms"] = report.refit_ms;
+        d["measure_ms"] = report.measure_ms;
+        d["rebuild_ms"] = report.rebuild_ms;
+        d["rebuilt_subtrees"] = report.rebuilt_subtrees;
+        d["rebuilt_primitives"] = report.rebuilt_primitives;
+        return d;
     }
 
     // Fills t, prim_id, u, v (and counters, points, normals when given) for each ray.
@@ -74,10 +208,12 @@ public:
         const std::span<TraversalCounters> c = counter_span(counters, n);
         T* pts = optional_n3(points, n, "points");
         T* nrm = optional_n3(normals, n, "normals");
-        if (nrm) ensure_leaf_slots();
+        const std::shared_ptr<MeshState<T>> state = snapshot();
+        const MeshBvh<T>& mesh = state->mesh;
         nb::gil_scoped_release release;
+        const std::uint32_t* slot = nrm ? state->leaf_slots().data() : nullptr;
         std::vector<Hit<T>> hits(n);
-        intersect_batch<T>(mesh_.bvh, mesh_.triangles, rays, hits, lease.get(), options, c);
+        intersect_batch<T>(mesh, rays, hits, lease.get(), options, c);  // the 8-wide SIMD path for float
         constexpr T nan = std::numeric_limits<T>::quiet_NaN();
         parallel_for(lease.get(), 0, n, 1 << 14, [&](std::size_t b, std::size_t e) {
             for (std::size_t i = b; i < e; ++i) {
@@ -93,7 +229,7 @@ public:
                 if (nrm) {
                     Vec3<T> g{nan};
                     if (h.found()) {
-                        const Triangle<T>& tri = mesh_.triangles[leaf_slot_[h.prim]];
+                        const Triangle<T>& tri = mesh.triangles[slot[h.prim]];
                         g = cross(tri.p1 - tri.p0, tri.p2 - tri.p0);
                         g = g * (T(1) / std::sqrt(dot(g, g)));
                     }
@@ -111,48 +247,79 @@ public:
         const std::size_t n = rays.size();
         if (out.shape(0) != n) throw nb::value_error("output array must match the ray count");
         const std::span<TraversalCounters> c = counter_span(counters, n);
+        const std::shared_ptr<MeshState<T>> state = snapshot();
         nb::gil_scoped_release release;
-        occluded_batch<T>(mesh_.bvh, mesh_.triangles, rays, {out.data(), n}, lease.get(), options, c);
+        occluded_batch<T>(state->mesh, rays, {out.data(), n}, lease.get(), options, c);
     }
 
     nb::dict stats(bool overlap) {
+        const std::shared_ptr<MeshState<T>> state = snapshot();
+        const MeshBvh<T>& mesh = state->mesh;
+        const TreeMetrics& metrics = state->metrics;
         if (overlap) {
             nb::gil_scoped_release release;
-            std::lock_guard lock(*mutex_);
-            if (!epo_) epo_ = end_point_overlap<T>(mesh_.bvh, mesh_.triangles, sah(), pool_lease().get());
+            std::lock_guard lock(state->epo_mutex);
+            if (!state->epo) state->epo = end_point_overlap<T>(mesh.bvh, mesh.triangles, sah(), pool_lease().get());
         }
         nb::dict d;
         d["builder"] = std::string(name(recipe_.builder));
         d["optimizer"] = std::string(name(recipe_.optimizer));
         {
-            std::lock_guard lock(*mutex_);
-            if (epo_) d["epo"] = *epo_;
+            std::lock_guard lock(state->epo_mutex);
+            if (state->epo) d["epo"] = *state->epo;
         }
         d["dtype"] = std::is_same_v<T, float> ? "float32" : "float64";
-        d["triangles"] = mesh_.triangles.size();
-        d["sah_cost"] = metrics_.sah_cost;
-        d["traversal_cost"] = metrics_.constants.traversal_cost;
-        d["intersection_cost"] = metrics_.constants.intersection_cost;
-        d["nodes"] = metrics_.nodes;
-        d["leaves"] = metrics_.leaves;
-        d["max_depth"] = metrics_.max_depth;
-        d["mean_depth"] = metrics_.mean_depth;
-        d["min_leaf_prims"] = metrics_.min_leaf_size;
-        d["max_leaf_prims"] = metrics_.max_leaf_size;
-        d["mean_leaf_prims"] = metrics_.mean_leaf_size;
-        d["tree_bytes"] = metrics_.bytes;
-        d["bytes"] = mesh_.bytes();
+        d["triangles"] = state->face_count;
+        d["references"] = mesh.triangles.size();  // more than triangles where spatial splits listed some twice
+        d["sah_cost"] = metrics.sah_cost;
+        d["traversal_cost"] = metrics.constants.traversal_cost;
+        d["intersection_cost"] = metrics.constants.intersection_cost;
+        d["nodes"] = metrics.nodes;
+        d["leaves"] = metrics.leaves;
+        d["max_depth"] = metrics.max_depth;
+        d["mean_depth"] = metrics.mean_depth;
+        d["min_leaf_prims"] = metrics.min_leaf_size;
+        d["max_leaf_prims"] = metrics.max_leaf_size;
+        d["mean_leaf_prims"] = metrics.mean_leaf_size;
+        d["tree_bytes"] = metrics.bytes;
+        d["bytes"] = mesh.bytes();
+        // What ray queries traverse: the 8-wide SIMD form (float trees) or the binary tree (float64).
+        d["ray_layout"] = mesh.wide.empty() ? "binary" : "wide8";
+        d["wide_bytes"] = mesh.wide.bytes();
+        d["wide_nodes"] = mesh.wide.nodes.size();
+        d["simd"] = std::string(name(resolve(Isa::best)));
         d["build_ms"] = build_ms_;
         d["threads"] = threads_;
-        if (recipe_.builder == BuilderKind::binned_sah) d["bin_count"] = recipe_.binned_sah.bin_count;
-        d["max_leaf_size"] = recipe_.builder == BuilderKind::binned_sah  ? recipe_.binned_sah.max_leaf_size
-                             : recipe_.builder == BuilderKind::sweep_sah ? recipe_.sweep_sah.max_leaf_size
-                                                                         : recipe_.collapse.max_leaf_size;
+        const BuilderKind b = recipe_.builder;
+        if (b == BuilderKind::binned_sah) d["bin_count"] = recipe_.binned_sah.bin_count;
+        if (b == BuilderKind::spatial_split) {
+            const auto& c = recipe_.spatial_split;
+            d["bin_count"] = c.bin_count;
+            d["spatial_bin_count"] = c.spatial_bin_count;
+            d["alpha"] = c.alpha;
+            d["max_growth"] = c.max_growth;
+            d["unsplit"] = c.unsplit;
+        }
+        if (b == BuilderKind::hlbvh) {
+            d["bin_count"] = recipe_.hlbvh.top_bin_count;
+            d["top_bits"] = recipe_.hlbvh.top_bits;
+        }
+        if (recipe_.optimizer == OptimizerKind::treelet) {
+            d["treelet_leaves"] = recipe_.treelet.treelet_leaves;
+            d["treelet_iterations"] = recipe_.treelet.iterations;
+            d["min_subtree_prims"] = recipe_.treelet.min_subtree_prims;
+        }
+        d["max_leaf_size"] = b == BuilderKind::binned_sah      ? recipe_.binned_sah.max_leaf_size
+                             : b == BuilderKind::sweep_sah     ? recipe_.sweep_sah.max_leaf_size
+                             : b == BuilderKind::spatial_split ? recipe_.spatial_split.max_leaf_size
+                                                               : recipe_.collapse.max_leaf_size;
         return d;
     }
 
-    std::size_t size() const { return mesh_.triangles.size(); }
+    std::size_t size() const { return snapshot()->face_count; }
     nb::tuple bounds() const {
+        const std::shared_ptr<MeshState<T>> state = snapshot();
+        const MeshBvh<T>& mesh_ = state->mesh;
         if (mesh_.bvh.empty()) {
             constexpr T inf = std::numeric_limits<T>::infinity();
             return nb::make_tuple(nb::make_tuple(inf, inf, inf), nb::make_tuple(-inf, -inf, -inf));
@@ -162,18 +329,22 @@ public:
     }
 
     // ---- persistence (io/serialize.hpp); metadata is the Python layer's JSON recipe ----
-    nb::bytes to_bytes(const std::string& metadata) const {
+    nb::bytes to_bytes(nb::handle metadata) const {
+        const std::shared_ptr<MeshState<T>> state = snapshot();
+        const std::string meta = blob(metadata);
         std::vector<std::byte> bytes;
         {
             nb::gil_scoped_release release;
-            bytes = serialize_mesh_bvh(mesh_, metadata);
+            bytes = serialize_mesh_bvh(state->mesh, meta);
         }
         return nb::bytes(reinterpret_cast<const char*>(bytes.data()), bytes.size());
     }
-    void save(const std::string& path, const std::string& metadata) const {
+    void save(const std::string& path, nb::handle metadata) const {
+        const std::shared_ptr<MeshState<T>> state = snapshot();
+        const std::string meta = blob(metadata);
         nb::gil_scoped_release release;
         try {
-            save_mesh_bvh(path, mesh_, metadata);
+            save_mesh_bvh(path, state->mesh, meta);
         } catch (const std::exception& e) {
             throw OsError(e.what());
         }
@@ -208,14 +379,9 @@ public:
         return wrap(std::move(*loaded));
     }
 
-private:
-    static nb::tuple wrap(LoadedMeshBvh<T>&& loaded) {
-        nb::object tree = nb::cast(PyMeshBvh(std::move(loaded.mesh)));
-        return nb::make_tuple(tree, nb::bytes(loaded.metadata.data(), loaded.metadata.size()));
-    }
-
-    std::vector<Ray<T>> gather_rays(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
-                                    const AnyArray& tmax, ThreadPool& pool, std::size_t threads) {
+    // Rays from arrays (checked: the first bad ray is named).
+    static std::vector<Ray<T>> gather_rays(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
+                                           const AnyArray& tmax, ThreadPool& pool, std::size_t threads) {
         const auto o = view_n3<T>(origins, "origins", true);
         const auto d = view_n3<T>(directions, "directions", true);
         const std::size_t n = origins.shape(0);
@@ -229,6 +395,37 @@ private:
         }, threads);
         check_rays<T>(rays, &pool);
         return rays;
+    }
+
+private:
+    // Metadata as bytes: the Python layer's JSON recipe and faces (bytes), or any str (UTF-8).
+    static std::string blob(nb::handle metadata) {
+        if (nb::isinstance<nb::bytes>(metadata)) {
+            const nb::bytes b = nb::borrow<nb::bytes>(metadata);
+            return {b.c_str(), b.size()};
+        }
+        return nb::cast<std::string>(metadata);
+    }
+
+    // The update policy's config for a fresh tree: the defaults with this recipe's cost constants.
+    typename UpdatePolicy<T>::Config policy_config(typename UpdatePolicy<T>::Config config = {}) const {
+        config.sah = sah();
+        return config;
+    }
+    void install(std::shared_ptr<MeshState<T>> state) {
+        state->metrics = compute_metrics(state->mesh.bvh, sah());
+        if (!policy_) policy_.emplace(state->mesh, policy_config());  // the built tree is the reference
+        std::lock_guard lock(*mutex_);
+        state_ = std::move(state);
+    }
+    static bool same_policy(const typename UpdatePolicy<T>::Config& a, const typename UpdatePolicy<T>::Config& b) {
+        return a.refit_threshold == b.refit_threshold && a.rebuild_threshold == b.rebuild_threshold &&
+               a.partial_max_fraction == b.partial_max_fraction && a.partial_min_share == b.partial_min_share;
+    }
+
+    static nb::tuple wrap(LoadedMeshBvh<T>&& loaded) {
+        nb::object tree = nb::cast(PyMeshBvh(std::move(loaded.mesh)));
+        return nb::make_tuple(tree, nb::bytes(loaded.metadata.data(), loaded.metadata.size()));
     }
 
     // The optional (n, 2) uint32 counters array, viewed as the core's per-ray counter records.
@@ -246,26 +443,16 @@ private:
         return a.data();
     }
 
-    // leaf_slot_[caller's id] = its index in mesh_.triangles: built on the first request for normals.
-    void ensure_leaf_slots() {
-        std::call_once(*slots_once_, [&] {
-            leaf_slot_.resize(mesh_.bvh.prim_ids.size());
-            for (std::size_t i = 0; i < leaf_slot_.size(); ++i) leaf_slot_[mesh_.bvh.prim_ids[i]] = std::uint32_t(i);
-        });
-    }
-
     // The cost constants the tree was built with (every config carries the same ones).
     [[nodiscard]] const SahCost& sah() const { return recipe_.binned_sah.sah; }
 
     BuildRecipe<T> recipe_;
-    MeshBvh<T> mesh_;
-    TreeMetrics metrics_;
-    std::optional<double> epo_;  // guarded by mutex_
+    std::shared_ptr<MeshState<T>> state_;  // guarded by mutex_
     double build_ms_ = 0;
     std::size_t threads_ = 1;
-    std::vector<std::uint32_t> leaf_slot_;
-    std::unique_ptr<std::once_flag> slots_once_ = std::make_unique<std::once_flag>();
+    std::optional<UpdatePolicy<T>> policy_;  // guarded by writer_mutex_; made by the first update()
     std::unique_ptr<std::mutex> mutex_ = std::make_unique<std::mutex>();
+    std::unique_ptr<std::mutex> writer_mutex_ = std::make_unique<std::mutex>();
 };
 
 template <class T>
@@ -284,6 +471,9 @@ void register_mesh_bvh(nb::module_& m, const char* name) {
         .def("bounds", &C::bounds)
         .def("set_recipe", &C::set_recipe, "builder"_a.none(), "optimizer"_a.none(), "quality"_a.none(), "settings"_a,
              "build_ms"_a, "threads"_a)
+        .def("move_vertices", &C::move_vertices, "vertices"_a, "faces"_a, "repair"_a, "refit_threshold"_a,
+             "rebuild_threshold"_a, "partial_max_fraction"_a, "partial_min_share"_a, "threads"_a.none(),
+             "Refit to new vertices (same faces); with repair, refit and repair by the update policy")
         .def("to_bytes", &C::to_bytes, "metadata"_a)
         .def("save", &C::save, "path"_a, "metadata"_a)
         .def_static("from_buffer", &C::from_buffer, "buffer"_a, "(tree, metadata bytes) from a buffer holding a BVH file")

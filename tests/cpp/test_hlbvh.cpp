@@ -143,7 +143,8 @@ TEST(Hlbvh, InvalidConfigThrows) {
 
 TEST(HlbvhOnSharedMeshes, BetweenLbvhAndBinnedSah) {
     ThreadPool pool(2);
-    for (const char* name : {"dragon", "conference"}) {
+    // (armadillo, not the dragon: the test must fit the sanitizer builds' time budget)
+    for (const char* name : {"armadillo", "conference"}) {
         const auto mesh = load_shared(name);
         if (!mesh) GTEST_SKIP() << name << " not present";
         const auto boxes = boxes_of(mesh->triangles());

@@ -341,7 +341,8 @@ TEST(SpatialSplit, InvalidConfigThrows) {
 // The claim of the paper on the scenes it was made for: never worse than binned SAH, usually better.
 TEST(SpatialSplitOnSharedMeshes, SahNoWorseThanBinnedSahOnArchitecture) {
     ThreadPool pool(2);
-    for (const char* name : {"sponza_crytek", "sibenik", "conference"}) {
+    // (not sponza_crytek, 262k triangles: the test must fit the sanitizer builds' time budget)
+    for (const char* name : {"sponza_dabrovic", "sibenik", "conference"}) {
         const auto mesh = load_shared(name);
         if (!mesh) GTEST_SKIP() << name << " not present";
         const auto tris = mesh->triangles();

@@ -8,12 +8,13 @@ import boxwood
 from conftest import GENERATED, load_shared, random_rays
 from test_bvh import assert_matches_oracle
 
-ROWS = [(b, None) for b in boxwood.BUILDERS] + [(b, "reinsertion") for b in ("binned_sah", "lbvh")]
+ROWS = ([(b, None) for b in boxwood.BUILDERS] + [(b, "reinsertion") for b in ("binned_sah", "lbvh")]
+        + [(b, "treelet") for b in ("lbvh", "binned_sah")])
 
 
 def test_names_the_issue_asks_for():
-    assert set(boxwood.BUILDERS) >= {"binned_sah", "sweep_sah", "lbvh", "ploc"}
-    assert "reinsertion" in boxwood.OPTIMIZERS
+    assert set(boxwood.BUILDERS) == {"binned_sah", "sweep_sah", "lbvh", "ploc", "spatial_split", "hlbvh"}
+    assert set(boxwood.OPTIMIZERS) == {"reinsertion", "treelet"}
     assert set(boxwood.QUALITIES) == {"fast", "balanced", "high"}
 
 
@@ -83,7 +84,7 @@ def test_settings_reach_their_builders_and_others_are_refused():
     assert wide < 0.99 * narrow
     assert boxwood.BVH(V, F, builder="lbvh", morton_bits=63).stats()["nodes"] > 0
     assert boxwood.BVH(V, F, builder="lbvh", max_leaf_size=2).stats()["max_leaf_prims"] <= 2
-    with pytest.raises(ValueError, match="bin_count applies to builder 'binned_sah', not 'lbvh'"):
+    with pytest.raises(ValueError, match="bin_count applies to builder 'binned_sah', 'spatial_split' or 'hlbvh', not 'lbvh'"):
         boxwood.BVH(V, F, builder="lbvh", bin_count=8)
     with pytest.raises(ValueError, match="search_radius applies to builder 'ploc'"):
         boxwood.BVH(V, F, search_radius=4)
@@ -93,14 +94,64 @@ def test_settings_reach_their_builders_and_others_are_refused():
         boxwood.BVH(V, F, quality="ultra")
     with pytest.raises(ValueError, match="unknown optimizer"):
         boxwood.BVH(V, F, optimize="anneal")
-    if "treelet" in boxwood.OPTIMIZERS:  # bound once the core has it
-        assert boxwood.BVH(V, F, optimize="treelet").stats()["optimizer"] == "treelet"
-    else:
-        with pytest.raises(ValueError, match="treelet"):
-            boxwood.BVH(V, F, optimize="treelet")
+    assert boxwood.BVH(V, F, optimize="treelet").stats()["optimizer"] == "treelet"
 
 
-@pytest.mark.parametrize("builder", ["lbvh", "ploc", "sweep_sah"])
+def test_spatial_split_settings_stats_and_refusals():
+    V, F = GENERATED["terrain"]()
+    s = boxwood.BVH(V, F, builder="spatial_split", max_growth=0.5, alpha=0.0, spatial_bin_count=16, bin_count=12,
+                    min_leaf_size=1, max_leaf_size=4, unsplit=False).stats()
+    assert s["triangles"] == len(F) and s["references"] >= len(F) and s["references"] <= 1.5 * len(F) + 1
+    assert (s["spatial_bin_count"], s["bin_count"], s["max_leaf_size"], s["unsplit"]) == (16, 12, 4, False)
+    assert s["max_leaf_prims"] <= 4 and s["alpha"] == 0.0 and s["max_growth"] == 0.5
+    none = boxwood.BVH(V, F, builder="spatial_split", max_growth=0.0).stats()
+    assert none["references"] == none["triangles"] == len(F)
+    for key, value in dict(spatial_bin_count=8, alpha=0.1, max_growth=0.1, unsplit=True).items():
+        with pytest.raises(ValueError, match=f"{key} applies to builder 'spatial_split', not 'binned_sah'"):
+            boxwood.BVH(V, F, **{key: value})
+    with pytest.raises(ValueError, match="spatial_bin_count must be in"):
+        boxwood.BVH(V, F, builder="spatial_split", spatial_bin_count=1)
+    with pytest.raises(ValueError, match="alpha must be in"):
+        boxwood.BVH(V, F, builder="spatial_split", alpha=2.0)
+    # Costs reach the spatial split builder: free traversal splits leaves further.
+    cheap = boxwood.BVH(V, F, builder="spatial_split", traversal_cost=0.0).stats()
+    default = boxwood.BVH(V, F, builder="spatial_split").stats()
+    assert cheap["mean_leaf_prims"] < default["mean_leaf_prims"] and cheap["traversal_cost"] == 0.0
+
+
+def test_spatial_split_duplicates_are_hidden_from_region_queries():
+    V, F = GENERATED["terrain"]()
+    split = boxwood.BVH(V, F, builder="spatial_split", max_growth=1.0, alpha=0.0)
+    plain = boxwood.BVH(V, F)
+    assert split.stats()["references"] > len(F) and len(split) == len(F)
+    lo, hi = np.float32([[-0.3, -0.3, -1], [0, 0, -1]]), np.float32([[0.2, 0.1, 1], [0.5, 0.5, 1]])
+    for got, want in zip(split.overlap_box(lo, hi), plain.overlap_box(lo, hi)):
+        assert np.array_equal(got, want)
+    with pytest.raises(ValueError, match="spatial_split"):
+        split.nearest(V[:2], 3)
+    with pytest.raises(ValueError, match="spatial_split"):
+        split.refit(V)
+
+
+def test_hlbvh_and_treelet_settings():
+    V, F = GENERATED["soup"](3000)
+    h = boxwood.BVH(V, F, builder="hlbvh", top_bits=9, morton_bits=63, bin_count=8).stats()
+    assert (h["builder"], h["top_bits"], h["bin_count"]) == ("hlbvh", 9, 8)
+    with pytest.raises(ValueError, match="top_bits applies to builder 'hlbvh'"):
+        boxwood.BVH(V, F, top_bits=9)
+    with pytest.raises(ValueError, match="top_bits must be in"):
+        boxwood.BVH(V, F, builder="hlbvh", top_bits=2)
+    t = boxwood.BVH(V, F, builder="lbvh", optimize="treelet", treelet_leaves=5, treelet_iterations=1,
+                    min_subtree_prims=3).stats()
+    assert (t["treelet_leaves"], t["treelet_iterations"], t["min_subtree_prims"]) == (5, 1, 3)
+    assert t["sah_cost"] < boxwood.BVH(V, F, builder="lbvh").stats()["sah_cost"]
+    with pytest.raises(ValueError, match="treelet_leaves applies to optimize='treelet'"):
+        boxwood.BVH(V, F, treelet_leaves=5)
+    with pytest.raises(ValueError, match="treelet_leaves must be in"):
+        boxwood.BVH(V, F, optimize="treelet", treelet_leaves=9)
+
+
+@pytest.mark.parametrize("builder", ["lbvh", "ploc", "sweep_sah", "spatial_split", "hlbvh"])
 def test_degenerate_inputs_build_with_every_builder(builder):
     rng = np.random.default_rng(0)
     same = np.tile(np.float32([[0, 0, 0], [1, 0, 0], [0, 1, 0]]), (500, 1))  # 500 copies of one triangle

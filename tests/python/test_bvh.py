@@ -261,7 +261,10 @@ def test_stats_report_the_tree():
     assert s["nodes"] == 2 * s["leaves"] - 1
     assert 1 <= s["min_leaf_prims"] <= s["mean_leaf_prims"] <= s["max_leaf_prims"] <= 8
     assert s["tree_bytes"] == 32 * s["nodes"] + 4 * 4000
-    assert s["bytes"] == s["tree_bytes"] + 36 * 4000
+    assert s["bytes"] == s["tree_bytes"] + 36 * 4000 + s["wide_bytes"]
+    # float trees trace rays through the 8-wide layout: 224-byte nodes over 160-byte blocks of 4 triangles
+    assert s["ray_layout"] == "wide8" and 0 < s["wide_nodes"] < s["nodes"]
+    assert s["wide_bytes"] >= 224 * s["wide_nodes"] + 160 * (4000 // 4)
     assert s["sah_cost"] > 1 and 0 < s["mean_depth"] <= s["max_depth"] <= 64
     # A higher traversal cost makes the SAH prefer bigger leaves.
     s2 = boxwood.BVH(V, F, traversal_cost=4.0).stats()
@@ -276,7 +279,7 @@ def test_per_ray_counters():
     h = bvh.intersect(o, d, stats=True)
     assert h.hit[0] and not h.hit[1]
     assert h.nodes_visited[0] >= 2 and h.prims_tested[0] >= 1
-    assert h.nodes_visited[1] == 0 and h.prims_tested[1] == 0
+    assert h.nodes_visited[1] <= 1 and h.prims_tested[1] == 0  # the wide kernel counts the root it tests
 
 
 def test_hits_result_type():

@@ -81,6 +81,9 @@ template <class T>
 struct BuildRecipe {
     BuilderKind builder = BuilderKind::binned_sah;
     OptimizerKind optimizer = OptimizerKind::none;
+    // Float meshes (build_mesh_bvh): also build the 8-wide SIMD layout that ray queries use. Off saves its
+    // memory (about 1.5x the triangles') and build time when only non-ray queries are wanted.
+    bool wide = true;
     typename BinnedSahBuilder<T>::Config binned_sah{};
     typename SweepSahBuilder<T>::Config sweep_sah{};
     typename LbvhBuilder<T>::Config lbvh{};

@@ -442,6 +442,9 @@ template <class T>
     if (tris.bytes) std::memcpy(out.mesh.triangles.data(), file.data() + tris.offset, tris.bytes);
     out.metadata.assign(reinterpret_cast<const char*>(file.data() + meta.offset), meta.bytes);
     d::check_structure(out.mesh);
+    // The 8-wide form ray queries use is not stored: it is rebuilt from the checked tree (a fraction of a
+    // build's time).
+    refresh_wide(out.mesh);
     return out;
 }
 

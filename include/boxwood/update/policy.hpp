@@ -303,6 +303,8 @@ UpdateReport update(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, UpdateP
 
     if (growth < config.rebuild_threshold && detail::partial_rebuild(mesh, tris, policy, terms, report, pool)) {
         report.action = UpdateAction::partial_rebuild;
+        // New subtrees: the wide form (refit above with the old topology) is collapsed again.
+        refresh_wide(mesh, pool, !mesh.wide.empty());
     } else {
         report.action = UpdateAction::full_rebuild;
         mesh = build_mesh_bvh<T>(tris, config.rebuild, pool);

@@ -16,6 +16,7 @@
 #include <span>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 
 #include "boxwood/bvh.hpp"
 #include "boxwood/build/relayout.hpp"
@@ -91,6 +92,8 @@ void refit(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, ThreadPool* pool
         }
         return box;
     }, pool);
+    // The wide form ray queries use keeps its topology too.
+    if constexpr (std::is_same_v<T, float>) refit_wide(mesh.wide, tris, pool);
 }
 
 // The indexed-mesh adapter: new vertex positions for the same faces. vertex(i) and face(i) are the

@@ -1,0 +1,163 @@
+#pragma once
+// Closest point on a triangle mesh to a query point, and the shrinking-radius traversal it is built on.
+//
+// The traversal visits nodes ordered by the distance from the point to their boxes (nearer child first) and
+// prunes every box farther than the best distance so far, the radius shrinking as better primitives are found
+// (the "shrinking radius query" of cuBQL, and the branch-and-bound nearest-neighbour search of Roussopoulos,
+// Kelley & Vincent, "Nearest Neighbor Queries", SIGMOD 1995). A leaf callback owns what "best" means, so the
+// k-nearest and signed-distance queries reuse it.
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <span>
+#include <stdexcept>
+
+#include "boxwood/build/config.hpp"
+#include "boxwood/math/ray_box.hpp"
+#include "boxwood/mesh_bvh.hpp"
+#include "boxwood/primitive/point_triangle.hpp"
+#include "boxwood/traverse/batch.hpp"
+
+namespace boxwood {
+
+// Squared distance from p to the box (0 inside).
+template <class T>
+[[nodiscard]] constexpr T box_distance_squared(const Vec3<T>& p, const Vec3<T>& lo, const Vec3<T>& hi) {
+    T d2 = T(0);
+    for (std::size_t a = 0; a < 3; ++a) {
+        const T below = lo[a] - p[a], above = p[a] - hi[a];
+        const T d = below > T(0) ? below : above > T(0) ? above : T(0);
+        d2 += d * d;
+    }
+    return d2;
+}
+
+// Visits the leaves of `bvh` whose boxes lie within sqrt(radius2) of p, nearer boxes first.
+// leaf(begin, end) gets a range of leaf-order slots and may lower radius2 (passed by reference here and read
+// after every leaf). A box is pruned only when its computed distance exceeds radius2 by more than its
+// rounding error (a few ulps), so a primitive at exactly the radius is still seen.
+template <class T, class Leaf>
+void traverse_nearest(const BinaryBvh<T>& bvh, const Vec3<T>& p, T& radius2, Leaf&& leaf) {
+    if (bvh.nodes.empty()) return;
+    // box_distance_squared is within 4 roundings of the true squared distance.
+    constexpr T widen = T(1) + T(2) * gamma_bound<T>(4);
+    const BinaryNode<T>* nodes = bvh.nodes.data();
+    auto within = [&](T d2) { return d2 <= radius2 * widen; };
+    if (!within(box_distance_squared(p, nodes[0].lo, nodes[0].hi))) return;
+
+    struct Entry {
+        std::uint32_t node;
+        T d2;
+    };
+    Entry stack[max_tree_depth];
+    std::size_t size = 0;
+    std::uint32_t current = 0;
+    for (;;) {
+        const BinaryNode<T>& node = nodes[current];
+        bool descend = false;
+        if (node.is_leaf()) {
+            leaf(node.index, node.index + node.prim_count);
+        } else {
+            const std::uint32_t left = node.index, right = node.index + 1;
+            const T dl = box_distance_squared(p, nodes[left].lo, nodes[left].hi);
+            const T dr = box_distance_squared(p, nodes[right].lo, nodes[right].hi);
+            const bool l_in = within(dl), r_in = within(dr);
+            if (l_in && r_in) {
+                const bool left_first = dl <= dr;
+                stack[size++] = left_first ? Entry{right, dr} : Entry{left, dl};
+                current = left_first ? left : right;
+                descend = true;
+            } else if (l_in || r_in) {
+                current = l_in ? left : right;
+                descend = true;
+            }
+        }
+        if (descend) continue;
+        for (;;) {
+            if (size == 0) return;
+            const Entry e = stack[--size];
+            if (within(e.d2)) {
+                current = e.node;
+                break;
+            }
+        }
+    }
+}
+
+// The closest point of a mesh to a query. prim is the caller's triangle index (invalid_id and distance = inf
+// when nothing lies within max_distance); P = (1-u-v) p0 + u p1 + v p2 of that triangle; feature as in
+// PointTriangleResult (0 face, 1-3 vertex, 4-6 edge).
+template <class T>
+struct ClosestPoint {
+    T distance = std::numeric_limits<T>::infinity();
+    std::uint32_t prim = invalid_id;
+    Vec3<T> point{};
+    T u = T(0), v = T(0);
+    std::uint8_t feature = 0;
+
+    [[nodiscard]] constexpr bool found() const { return prim != invalid_id; }
+};
+
+namespace detail {
+// Closest point with the leaf-order slot it came from (what signed distance needs to find the feature's
+// normal). `skip(slot)` excludes slots from the search.
+template <class T, class Skip>
+[[nodiscard]] std::uint32_t closest_slot(const MeshBvh<T>& mesh, const Vec3<T>& p, T max_distance,
+                                         PointTriangleResult<T>& best, Skip&& skip) {
+    T radius2 = max_distance * max_distance;
+    std::uint32_t slot = invalid_id;
+    const Triangle<T>* tris = mesh.triangles.data();
+    traverse_nearest(mesh.bvh, p, radius2, [&](std::uint32_t begin, std::uint32_t end) {
+        for (std::uint32_t i = begin; i < end; ++i) {
+            if (skip(i)) continue;
+            const PointTriangleResult<T> r = closest_point_on_triangle(p, tris[i]);
+            // The first candidate may sit exactly at max_distance; later ones must be strictly nearer.
+            if (r.distance_squared < radius2 || (slot == invalid_id && r.distance_squared <= radius2)) {
+                radius2 = r.distance_squared;
+                best = r;
+                slot = i;
+            }
+        }
+    });
+    return slot;
+}
+
+template <class T>
+void check_max_distance(T max_distance) {
+    if (!(max_distance >= T(0))) throw std::invalid_argument("max_distance must be >= 0 (inf for no limit)");
+}
+}  // namespace detail
+
+// The closest point of `mesh` to p within max_distance (inclusive; compared as squared distances).
+template <class T>
+[[nodiscard]] ClosestPoint<T> closest_point(const MeshBvh<T>& mesh, const Vec3<T>& p,
+                                            T max_distance = std::numeric_limits<T>::infinity()) {
+    detail::check_max_distance(max_distance);
+    PointTriangleResult<T> r{};
+    const std::uint32_t slot = detail::closest_slot(mesh, p, max_distance, r, [](std::uint32_t) { return false; });
+    ClosestPoint<T> out;
+    if (slot == invalid_id) return out;
+    out.distance = std::sqrt(r.distance_squared);
+    out.prim = mesh.bvh.prim_ids[slot];
+    out.point = r.point;
+    out.u = r.u;
+    out.v = r.v;
+    out.feature = r.feature;
+    return out;
+}
+
+// out[i] = closest_point(mesh, points[i], max_distance), spread over the pool.
+template <class T>
+void closest_point_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> points, std::span<ClosestPoint<T>> out,
+                         ThreadPool* pool, const BatchOptions& options = {},
+                         T max_distance = std::numeric_limits<T>::infinity()) {
+    if (out.size() != points.size())
+        throw std::invalid_argument("closest_point_batch: out must have one entry per point");
+    detail::check_max_distance(max_distance);
+    parallel_for(pool, 0, points.size(), options.chunk, [&](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) out[i] = closest_point(mesh, points[i], max_distance);
+    }, options.threads);
+}
+
+}  // namespace boxwood

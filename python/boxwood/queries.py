@@ -1,0 +1,50 @@
+"""Queries between two meshes: which triangles intersect (collide) and how far apart they are (distance)."""
+from __future__ import annotations
+
+import numpy as np
+
+from . import _core
+from .bvh import BVH, _placement, _threads
+from .results import MeshDistance
+
+__all__ = ["collide", "distance"]
+
+
+def _pair(a: BVH, b: BVH) -> None:
+    if not (isinstance(a, BVH) and isinstance(b, BVH)):
+        raise TypeError("a and b must be boxwood.BVH objects")
+    if a.dtype != b.dtype:
+        raise ValueError(f"a and b must have the same dtype, got {a.dtype} and {b.dtype}")
+
+
+def collide(a: BVH, b: BVH, transform=None, first_only: bool = False, threads: int | None = None) -> np.ndarray:
+    """The pairs of intersecting triangles of two meshes (touching counts), as a (K, 2) int32 array of
+    (triangle of a, triangle of b), sorted.
+
+    Args:
+        a, b: BVHs of the same dtype.
+        transform: None, or a (3, 4) [M | t] or (4, 4) affine matrix placing b in a's frame (p_a = M p_b + t;
+            any invertible M). Under it b's node boxes are tested as oriented boxes (Gottschalk et al. 1996).
+        first_only: stop at the first pair found (at most one row; which one may vary with the threads).
+        threads: 1 for the calling thread only; otherwise boxwood's pool.
+
+    ``collide(a, a)`` (the same object, no transform) is self-collision: pairs (i, j), i < j, of a's
+    triangles that intersect, skipping triangles that share a vertex index in a's faces.
+
+    Raises:
+        ValueError: a singular or non-finite transform, or BVHs of different dtypes.
+    """
+    _pair(a, b)
+    self_test = a is b and transform is None
+    faces = a._faces if self_test else None
+    return _core.collide(a._impl, b._impl, _placement(transform), bool(first_only), self_test, faces,
+                         _threads(threads))
+
+
+def distance(a: BVH, b: BVH, transform=None, threads: int | None = None) -> MeshDistance:
+    """The minimum distance between two meshes (b placed in a's frame by ``transform``, as in ``collide``),
+    with the closest points (in a's frame) and the triangles they lie on: a :class:`MeshDistance`
+    (distance 0 when they intersect). Branch and bound over node pairs (Larsen et al. 1999, as in PQP)."""
+    _pair(a, b)
+    d = _core.distance(a._impl, b._impl, _placement(transform), _threads(threads))
+    return MeshDistance(float(d["distance"]), d["point_a"], d["point_b"], int(d["prim_a"]), int(d["prim_b"]))

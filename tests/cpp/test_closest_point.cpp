@@ -1,0 +1,224 @@
+// query/closest_point.hpp and query/nearest.hpp against brute force over every triangle: random scenes, the
+// shared bunny, degenerate meshes, max_distance cut-offs, k beyond the triangle count, k = 1 against the
+// closest point, and one tree queried from several threads.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <random>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "boxwood/query/closest_point.hpp"
+#include "boxwood/query/nearest.hpp"
+#include "convert.hpp"
+#include "point_oracle.hpp"
+#include "scenes.hpp"
+
+namespace {
+
+using namespace boxwood;
+using namespace boxwood::test;
+
+struct NamedScene {
+    std::string name;
+    std::vector<Triangle<float>> tris;
+};
+
+// Generated scenes, including the degenerate ones the brief lists.
+std::vector<NamedScene> scenes() {
+    std::vector<NamedScene> out;
+    out.push_back({"soup", make_soup(2000, 5, 30.0f)});
+    out.push_back({"sphere", make_sphere(4, {1, 2, 3}, 5).triangles()});
+    out.push_back({"one", {{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}}}});
+    {
+        std::vector<Triangle<float>> zero = make_soup(300, 6, 10.0f);
+        for (std::size_t i = 0; i < zero.size(); i += 3) zero[i].p2 = zero[i].p0 + (zero[i].p1 - zero[i].p0) * 0.5f;
+        for (std::size_t i = 1; i < zero.size(); i += 3) zero[i].p1 = zero[i].p2 = zero[i].p0;
+        out.push_back({"zero_area", zero});
+    }
+    out.push_back({"coincident", std::vector<Triangle<float>>(50, Triangle<float>{{1, 1, 1}, {1, 1, 1}, {1, 1, 1}})});
+    {
+        // Coplanar sheets: a grid of triangles in z = 0 and a second in z = 1e-3.
+        std::vector<Triangle<float>> sheet;
+        for (int layer = 0; layer < 2; ++layer)
+            for (int i = 0; i < 20; ++i)
+                for (int j = 0; j < 20; ++j) {
+                    const float x = float(i), y = float(j), z = float(layer) * 1e-3f;
+                    sheet.push_back({{x, y, z}, {x + 1, y, z}, {x + 1, y + 1, z}});
+                    sheet.push_back({{x, y, z}, {x + 1, y + 1, z}, {x, y + 1, z}});
+                }
+        out.push_back({"coplanar", sheet});
+    }
+    {
+        // Huge and tiny together.
+        std::vector<Triangle<float>> mix = make_soup(200, 7, 1e-3f);
+        const auto big = make_soup(50, 8, 1e5f);
+        mix.insert(mix.end(), big.begin(), big.end());
+        mix.push_back({{-1e6f, -1e6f, 0}, {1e6f, -1e6f, 0}, {0, 1e6f, 0}});
+        out.push_back({"huge_tiny", mix});
+    }
+    if (auto bunny = load_shared("bunny")) {
+        // Checked on fewer points (brute force over 69k triangles).
+        out.push_back({"bunny", bunny->triangles()});
+    }
+    return out;
+}
+
+template <class T>
+class ClosestPointTest : public ::testing::Test {};
+using Scalars = ::testing::Types<float, double>;
+TYPED_TEST_SUITE(ClosestPointTest, Scalars);
+
+// The tree's answer against the oracle: the same squared distance bit for bit (the leaf test is the same),
+// and the reported triangle attains it with the reported point.
+template <class T>
+void expect_closest(std::span<const Triangle<T>> tris, const Vec3<T>& p,
+                    const ClosestPoint<T>& got, const std::string& where) {
+    const auto [best, id] = oracle_closest(tris, p);
+    ASSERT_TRUE(got.found()) << where;
+    ASSERT_LT(got.prim, tris.size()) << where;
+    const PointTriangleResult<T> mine = closest_point_on_triangle(p, tris[got.prim]);
+    EXPECT_EQ(mine.distance_squared, best) << where << " prim " << got.prim << " oracle prim " << id;
+    EXPECT_EQ(got.distance, std::sqrt(best)) << where;
+    EXPECT_TRUE(got.point == mine.point && got.u == mine.u && got.v == mine.v && got.feature == mine.feature) << where;
+}
+
+TYPED_TEST(ClosestPointTest, MatchesBruteForce) {
+    using T = TypeParam;
+    for (const NamedScene& s : scenes()) {
+        const std::vector<Triangle<T>> tris = as_scalar<T>(s.tris);
+        const MeshBvh<T> mesh = build_mesh_bvh<T>(tris);
+        const std::size_t n = s.name == "bunny" ? 100 : 1500;
+        const auto points = query_points_around<T>(tris, n, 21);
+        for (std::size_t i = 0; i < points.size(); ++i)
+            expect_closest(std::span<const Triangle<T>>(tris), points[i], closest_point(mesh, points[i]),
+                           s.name + " point " + std::to_string(i));
+    }
+}
+
+TYPED_TEST(ClosestPointTest, MaxDistanceCutsOff) {
+    using T = TypeParam;
+    const std::vector<Triangle<T>> tris = as_scalar<T>(make_soup(1000, 9, 20.0f));
+    const MeshBvh<T> mesh = build_mesh_bvh<T>(tris);
+    const auto points = query_points_around<T>(tris, 800, 22);
+    for (const Vec3<T>& p : points) {
+        const auto [best, id] = oracle_closest(std::span<const Triangle<T>>(tris), p);
+        const T d = std::sqrt(best);
+        if (d > T(0)) {
+            EXPECT_FALSE(closest_point(mesh, p, d * T(0.99)).found());
+        }
+        if (d * d == best) {
+            EXPECT_TRUE(closest_point(mesh, p, d).found());  // inclusive
+        }
+        EXPECT_TRUE(closest_point(mesh, p, d * T(1.01) + T(1e-30)).found());
+        EXPECT_EQ(closest_point(mesh, p, d * T(1.01) + T(1e-30)).distance, d);
+    }
+    const ClosestPoint<T> miss = closest_point(mesh, Vec3<T>{1000, 0, 0}, T(1));
+    EXPECT_EQ(miss.distance, std::numeric_limits<T>::infinity());
+    EXPECT_EQ(miss.prim, invalid_id);
+    EXPECT_THROW((void)closest_point(mesh, Vec3<T>{}, T(-1)), std::invalid_argument);
+    EXPECT_THROW((void)closest_point(mesh, Vec3<T>{}, std::numeric_limits<T>::quiet_NaN()), std::invalid_argument);
+}
+
+TYPED_TEST(ClosestPointTest, EmptyMesh) {
+    using T = TypeParam;
+    const MeshBvh<T> mesh = build_mesh_bvh<T>(std::span<const Triangle<T>>{});
+    EXPECT_FALSE(closest_point(mesh, Vec3<T>{}).found());
+    std::vector<Neighbor<T>> k(3);
+    EXPECT_EQ(nearest(mesh, Vec3<T>{}, std::span<Neighbor<T>>(k)), 0u);
+    for (const auto& nb : k) EXPECT_EQ(nb.prim, invalid_id);
+}
+
+TYPED_TEST(ClosestPointTest, NearestMatchesSortedBruteForce) {
+    using T = TypeParam;
+    for (const NamedScene& s : scenes()) {
+      for (bool duplicating : {false, true}) {  // spatial splits list triangles in several leaves
+        if (s.name == "bunny" || (duplicating && s.name != "soup")) continue;
+        const std::vector<Triangle<T>> tris = as_scalar<T>(s.tris);
+        const MeshBvh<T> mesh = build_mesh_bvh<T>(tris, duplicating ? duplicating_recipe<T>() : BuildRecipe<T>{});
+        if (duplicating) {
+            ASSERT_GT(mesh.triangles.size(), tris.size());
+        }
+        const auto points = query_points_around<T>(tris, 300, 23);
+        for (const Vec3<T>& p : points) {
+            const std::vector<T> d2 = all_distances_squared(std::span<const Triangle<T>>(tris), p);
+            std::vector<T> sorted = d2;
+            std::sort(sorted.begin(), sorted.end());
+            for (std::size_t k : {std::size_t(1), std::size_t(5), std::size_t(17), tris.size() + 3}) {
+                std::vector<Neighbor<T>> got(k);
+                const std::size_t count = nearest(mesh, p, std::span<Neighbor<T>>(got));
+                ASSERT_EQ(count, std::min(k, tris.size())) << s.name;
+                for (std::size_t j = 0; j < count; ++j) {
+                    EXPECT_EQ(got[j].distance, std::sqrt(sorted[j])) << s.name << " k " << k << " j " << j;
+                    ASSERT_LT(got[j].prim, tris.size());
+                    EXPECT_EQ(d2[got[j].prim], sorted[j]) << s.name;  // the id has that distance
+                }
+                std::vector<std::uint32_t> ids;
+                for (std::size_t j = 0; j < count; ++j) ids.push_back(got[j].prim);
+                std::sort(ids.begin(), ids.end());
+                EXPECT_TRUE(std::adjacent_find(ids.begin(), ids.end()) == ids.end()) << "an id repeats";
+                for (std::size_t j = count; j < k; ++j) EXPECT_EQ(got[j].prim, invalid_id);
+                if (k == 1) {
+                    EXPECT_EQ(got[0].distance, closest_point(mesh, p).distance);
+                }
+            }
+        }
+      }
+    }
+}
+
+TYPED_TEST(ClosestPointTest, NearestMaxDistance) {
+    using T = TypeParam;
+    const std::vector<Triangle<T>> tris = as_scalar<T>(make_soup(500, 10, 10.0f));
+    const MeshBvh<T> mesh = build_mesh_bvh<T>(tris);
+    std::vector<Neighbor<T>> got(50);
+    for (const Vec3<T>& p : query_points_around<T>(tris, 200, 24)) {
+        const std::vector<T> d2 = all_distances_squared(std::span<const Triangle<T>>(tris), p);
+        const T limit = T(1.5);
+        const auto within = std::size_t(std::count_if(d2.begin(), d2.end(), [&](T d) { return d <= limit * limit; }));
+        EXPECT_EQ(nearest(mesh, p, std::span<Neighbor<T>>(got), limit), std::min<std::size_t>(within, 50));
+    }
+}
+
+TYPED_TEST(ClosestPointTest, BatchesAndThreadsAgree) {
+    using T = TypeParam;
+    const std::vector<Triangle<T>> tris = as_scalar<T>(make_soup(4000, 11, 30.0f));
+    const MeshBvh<T> mesh = build_mesh_bvh<T>(tris);
+    const auto points = query_points_around<T>(tris, 4000, 25);
+    std::vector<ClosestPoint<T>> single(points.size());
+    for (std::size_t i = 0; i < points.size(); ++i) single[i] = closest_point(mesh, points[i]);
+    ThreadPool pool(4);
+    std::vector<ClosestPoint<T>> batch(points.size());
+    closest_point_batch<T>(mesh, points, batch, &pool, {0, 64});
+    const std::size_t k = 4;
+    std::vector<std::uint32_t> ids(points.size() * k);
+    std::vector<T> dist(points.size() * k);
+    nearest_batch<T>(mesh, points, k, ids, dist, &pool, {0, 64});
+    // Plain threads querying the one tree at once (run under TSan).
+    std::vector<ClosestPoint<T>> threaded(points.size());
+    std::vector<std::thread> threads;
+    for (std::size_t t = 0; t < 4; ++t)
+        threads.emplace_back([&, t] {
+            for (std::size_t i = t; i < points.size(); i += 4) threaded[i] = closest_point(mesh, points[i]);
+        });
+    for (auto& th : threads) th.join();
+    for (std::size_t i = 0; i < points.size(); ++i) {
+        EXPECT_EQ(batch[i].prim, single[i].prim);
+        EXPECT_EQ(batch[i].distance, single[i].distance);
+        EXPECT_EQ(threaded[i].distance, single[i].distance);
+        EXPECT_EQ(dist[i * k], single[i].distance);
+        std::vector<Neighbor<T>> row(k);
+        nearest(mesh, points[i], std::span<Neighbor<T>>(row));
+        for (std::size_t j = 0; j < k; ++j) EXPECT_EQ(dist[i * k + j], row[j].distance);
+    }
+    std::vector<ClosestPoint<T>> wrong(3);
+    EXPECT_THROW(closest_point_batch<T>(mesh, points, wrong, &pool), std::invalid_argument);
+    EXPECT_THROW(nearest_batch<T>(mesh, points, k, std::span<std::uint32_t>(ids).first(5), dist, &pool),
+                 std::invalid_argument);
+}
+
+}  // namespace

@@ -1,0 +1,132 @@
+// query/winding.hpp: fast winding numbers against the exact long-double sum of solid angles: closed meshes
+// (0 outside, 1 inside), open meshes (fractional), beta = inf exact, beta = 2 within a bound, degenerate
+// meshes, and the batch form from several threads.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "boxwood/query/winding.hpp"
+#include "convert.hpp"
+#include "point_oracle.hpp"
+#include "scenes.hpp"
+
+namespace {
+
+using namespace boxwood;
+using namespace boxwood::test;
+
+template <class T>
+class WindingTest : public ::testing::Test {};
+using Scalars = ::testing::Types<float, double>;
+TYPED_TEST_SUITE(WindingTest, Scalars);
+
+// Maximum |fast - exact| over points at least `margin` (relative to the diagonal) from the surface is below
+// tol_far; beta = inf must match the exact sum to rounding everywhere (off the surface).
+template <class T>
+void check_mesh(const std::vector<Triangle<T>>& tris, std::size_t n, double tol_far, const std::string& name,
+                bool closed) {
+    const MeshBvh<T> mesh = build_mesh_bvh<T>(tris);
+    const WindingData<T> data = build_winding_data(mesh);
+    ASSERT_EQ(data.expansions.size(), mesh.bvh.nodes.size());
+    const auto points = query_points_around<T>(std::span<const Triangle<T>>(tris), n, 41);
+    double worst = 0;
+    for (std::size_t i = 0; i < points.size(); ++i) {
+        if (i % 8 == 4 || i % 8 == 5) continue;  // exactly on the surface: w is undefined there
+        const Vec3<T>& p = points[i];
+        const double exact = double(oracle_winding(std::span<const Triangle<T>>(tris), p));
+        const double full = double(winding_number(mesh, data, p, WindingConfig<T>{std::numeric_limits<T>::infinity()}));
+        EXPECT_NEAR(full, exact, sizeof(T) == 4 ? 1e-5 : 1e-9) << name << " point " << i;
+        // Default beta = 2: the order-1 expansion's error, well below the 1/2 that classification needs.
+        const double fast = double(winding_number(mesh, data, p));
+        worst = std::max(worst, std::abs(fast - exact));
+        EXPECT_NEAR(fast, exact, 0.1) << name << " point " << i;
+        // beta = 8: error falls as beta^-3.
+        const double fine = double(winding_number(mesh, data, p, WindingConfig<T>{T(8)}));
+        EXPECT_NEAR(fine, exact, std::max(tol_far, sizeof(T) == 4 ? 1e-6 : 0.0)) << name << " point " << i;
+        if (closed && std::abs(exact - std::round(exact)) < 1e-3) {
+            EXPECT_TRUE(std::round(exact) == 0 || std::round(exact) == 1) << name << " " << exact;
+            EXPECT_EQ(std::abs(fast) >= 0.5, std::round(exact) == 1) << name << " point " << i;
+        }
+    }
+    ::testing::Test::RecordProperty(name + "_worst_error_beta2", std::to_string(worst));
+    std::printf("%s %s: max |w_fast - w_exact| at beta 2 = %.3g\n", name.c_str(), sizeof(T) == 4 ? "float" : "double",
+                worst);
+}
+
+TYPED_TEST(WindingTest, ClosedSphereIsZeroOrOne) {
+    using T = TypeParam;
+    check_mesh(as_scalar<T>(make_sphere(4, {1, 2, 3}, 4).triangles()), 600, 5e-3, "sphere", true);
+}
+
+TYPED_TEST(WindingTest, OpenMeshIsFractional) {
+    using T = TypeParam;
+    // A hemisphere: the sphere with the faces above z = c.z removed, so w varies smoothly through (0, 1).
+    auto tris = as_scalar<T>(make_sphere(4, {0, 0, 0}, 2).triangles());
+    std::erase_if(tris, [](const Triangle<T>& t) { return t.centroid().z > T(0); });
+    check_mesh(tris, 600, 5e-3, "hemisphere", false);
+    const MeshBvh<T> mesh = build_mesh_bvh<T>(tris);
+    const WindingData<T> data = build_winding_data(mesh);
+    // The centre of a hemisphere sees half the sphere.
+    EXPECT_NEAR(double(winding_number(mesh, data, Vec3<T>{0, 0, 0})), 0.5, 0.06);
+    const WindingConfig<T> exact{std::numeric_limits<T>::infinity()};
+    EXPECT_NEAR(double(winding_number(mesh, data, Vec3<T>{0, 0, 0}, exact)), 0.5, 1e-6);
+}
+
+TYPED_TEST(WindingTest, SoupAndDegenerate) {
+    using T = TypeParam;
+    check_mesh(as_scalar<T>(make_soup(1500, 42, 20.0f)), 400, 5e-3, "soup", false);
+    std::vector<Triangle<float>> zero = make_soup(200, 43, 5.0f);
+    for (std::size_t i = 0; i < zero.size(); i += 2) zero[i].p1 = zero[i].p2 = zero[i].p0;
+    check_mesh(as_scalar<T>(zero), 200, 5e-3, "zero_area", false);
+    check_mesh(as_scalar<T>(std::vector<Triangle<float>>{{{0, 0, 0}, {1, 0, 0}, {0, 1, 0}}}), 100, 1e-6, "one", false);
+    const MeshBvh<T> empty = build_mesh_bvh<T>(std::span<const Triangle<T>>{});
+    EXPECT_EQ(winding_number(empty, build_winding_data(empty), Vec3<T>{}), T(0));
+}
+
+TYPED_TEST(WindingTest, SharedClosedMesh) {
+    using T = TypeParam;
+    auto spot = load_shared("spot");
+    if (!spot) GTEST_SKIP() << "shared mesh spot not found";
+    check_mesh(as_scalar<T>(spot->triangles()), 300, 5e-3, "spot", true);
+}
+
+TYPED_TEST(WindingTest, BatchThreadsAndValidation) {
+    using T = TypeParam;
+    const auto tris = as_scalar<T>(make_sphere(5, {0, 0, 0}, 1).triangles());
+    const MeshBvh<T> mesh = build_mesh_bvh<T>(tris);
+    ThreadPool pool(4);
+    const WindingData<T> data = build_winding_data(mesh, &pool);
+    const WindingData<T> serial = build_winding_data(mesh);
+    ASSERT_EQ(data.expansions.size(), serial.expansions.size());
+    for (std::size_t i = 0; i < data.expansions.size(); ++i) {
+        EXPECT_TRUE(data.expansions[i].center == serial.expansions[i].center);
+        EXPECT_EQ(data.expansions[i].radius, serial.expansions[i].radius);
+    }
+    const auto points = query_points_around<T>(std::span<const Triangle<T>>(tris), 2000, 44);
+    std::vector<T> out(points.size());
+    winding_number_batch<T>(mesh, data, points, out, &pool, {0, 32});
+    std::vector<T> threaded(points.size());
+    std::vector<std::thread> threads;
+    for (std::size_t t = 0; t < 3; ++t)
+        threads.emplace_back([&, t] {
+            for (std::size_t i = t; i < points.size(); i += 3) threaded[i] = winding_number(mesh, data, points[i]);
+        });
+    for (auto& th : threads) th.join();
+    for (std::size_t i = 0; i < points.size(); ++i) {
+        EXPECT_EQ(out[i], winding_number(mesh, data, points[i]));
+        EXPECT_EQ(threaded[i], out[i]);
+    }
+    EXPECT_THROW((void)winding_number(mesh, data, Vec3<T>{}, WindingConfig<T>{T(0)}), std::invalid_argument);
+    const MeshBvh<T> other = build_mesh_bvh<T>(as_scalar<T>(make_soup(10, 1)));
+    EXPECT_THROW((void)winding_number(other, data, Vec3<T>{}), std::invalid_argument);
+    EXPECT_THROW((void)build_winding_data(build_mesh_bvh<T>(as_scalar<T>(make_soup(2000, 5, 30.0f)), duplicating_recipe<T>())),
+                 std::invalid_argument);
+    std::vector<T> short_out(2);
+    EXPECT_THROW(winding_number_batch<T>(mesh, data, points, short_out, &pool), std::invalid_argument);
+}
+
+}  // namespace

@@ -1,0 +1,112 @@
+"""Moving geometry: BVH.refit / BVH.update against fresh builds, and boxwood.DynamicTree against brute force."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import boxwood
+from brute import point_triangle_distance, tris
+
+
+def sphere():
+    m = trimesh.creation.icosphere(subdivisions=3)
+    return np.asarray(m.vertices), np.asarray(m.faces)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_refit_answers_like_a_fresh_build(dtype):
+    V, F = sphere()
+    bvh = boxwood.BVH(V.astype(dtype), F)
+    rng = np.random.default_rng(0)
+    moved = V * [1.5, 0.7, 1.0] + rng.normal(0, 0.02, V.shape)
+    before = bvh.stats()["sah_cost"]
+    bvh.refit(moved)
+    fresh = boxwood.BVH(moved.astype(dtype), F)
+    o, d = rng.uniform(-2, 2, (1000, 3)), rng.normal(size=(1000, 3))
+    a, b = bvh.intersect(o, d), fresh.intersect(o, d)
+    assert np.array_equal(a.prim_id, b.prim_id) and np.allclose(a.t, b.t, rtol=1e-5)
+    P = rng.uniform(-2, 2, (200, 3))
+    D = point_triangle_distance(P, *tris(moved.astype(dtype), F)).min(1)
+    assert np.allclose(bvh.closest_point(P).distance, D, rtol=1e-4, atol=1e-5)
+    assert bvh.stats()["sah_cost"] != before
+    lo, hi = bvh.bounds
+    assert np.allclose(lo, moved.astype(dtype).min(0)) and np.allclose(hi, moved.astype(dtype).max(0))
+    with pytest.raises(ValueError, match=r"vertices\[3\]"):
+        bad = moved.copy()
+        bad[3, 1] = np.inf
+        bvh.refit(bad)
+    with pytest.raises(ValueError):
+        bvh.refit(moved[:10])  # faces refer to vertices past the end
+
+
+def test_update_picks_refit_partial_or_rebuild():
+    V, F = sphere()
+    bvh = boxwood.BVH(V, F)
+    r = bvh.update(V * 1.001)
+    assert r["action"] == "refit" and r["cost_after"] == r["cost_after_refit"]
+    rng = np.random.default_rng(1)
+    scrambled = rng.permutation(V)  # every triangle stretched across the sphere: the tree is useless
+    r = bvh.update(scrambled)
+    assert r["action"] == "rebuild" and r["cost_after"] < r["cost_after_refit"]
+    assert set(r) >= {"cost_before", "refit_ms", "measure_ms", "rebuild_ms", "rebuilt_subtrees", "rebuilt_primitives"}
+    fresh = boxwood.BVH(scrambled, F)
+    o, d = rng.uniform(-2, 2, (500, 3)), rng.normal(size=(500, 3))
+    assert np.allclose(bvh.intersect(o, d).t, fresh.intersect(o, d).t, rtol=1e-5)
+    local = V.copy()
+    cap = V[:, 2] > 0.9  # a small cap explodes: repair that subtree only
+    local[cap] = rng.uniform(-1, 1, (cap.sum(), 3))
+    b2 = boxwood.BVH(V, F)
+    r = b2.update(local, refit_threshold=1.01, rebuild_threshold=100.0, partial_max_fraction=0.5, partial_min_share=0.1)
+    assert r["action"] in ("partial", "rebuild")
+    assert np.allclose(b2.intersect(o, d).t, boxwood.BVH(local, F).intersect(o, d).t, rtol=1e-5)
+    with pytest.raises(ValueError, match="refit_threshold"):
+        b2.update(V, refit_threshold=0.5)
+
+
+def _overlap(alo, ahi, blo, bhi):
+    return np.all((alo <= bhi) & (blo <= ahi), axis=-1)
+
+
+def test_dynamic_tree_matches_brute_force():
+    rng = np.random.default_rng(2)
+    tree = boxwood.DynamicTree(margin=0.05)
+    c = rng.uniform(0, 10, (300, 3))
+    h = rng.uniform(0.05, 0.5, (300, 3))
+    handles = tree.insert(c - h, c + h)
+    assert handles.dtype == np.int64 and len(tree) == 300 and tree.height >= 8
+    lo, hi = c - h, c + h
+    for step in range(5):
+        idx = rng.choice(300, 40, replace=False)
+        c[idx] += rng.normal(0, 0.3, (40, 3))
+        lo[idx], hi[idx] = c[idx] - h[idx], c[idx] + h[idx]
+        moved = tree.move(handles[idx], lo[idx], hi[idx])
+        assert moved.dtype == np.bool_
+    gone = handles[:50]
+    tree.remove(gone)
+    keep = np.arange(50, 300)
+    pairs = tree.pairs()
+    L, H = lo[keep], hi[keep]
+    ov = _overlap(L[:, None], H[:, None], L[None], H[None])
+    i, j = np.nonzero(np.triu(ov, 1))
+    want = np.sort(np.stack([handles[keep][i], handles[keep][j]], 1), 1)
+    want = want[np.lexsort((want[:, 1], want[:, 0]))]
+    assert pairs.shape[1] == 2 and np.array_equal(pairs, want)
+    qlo, qhi = rng.uniform(0, 10, (20, 3)), None
+    qhi = qlo + 1.0
+    offs, got = tree.query(qlo, qhi)
+    for q in range(20):
+        want_q = np.sort(handles[keep][_overlap(L, H, qlo[q], qhi[q])])
+        assert np.array_equal(got[offs[q]:offs[q + 1]], want_q)
+    one = tree.insert([0.0, 0, 0], [1.0, 1, 1])
+    assert isinstance(one, int) and np.allclose(tree.box(one)[1], 1.0)
+    assert tree.move(one, [20.0, 20, 20], [21.0, 21, 21]) is True
+    tree.rebuild()
+    offs2, got2 = tree.query(qlo, qhi)
+    assert np.array_equal(offs2, offs) and np.array_equal(got2, got)
+    with pytest.raises(ValueError, match=r"handles\[1\]"):
+        tree.remove([int(handles[60]), 10**6])
+    with pytest.raises(ValueError, match=r"boxes\[0\]"):
+        tree.insert([1.0, 1, 1], [0.0, 0, 0])
+    with pytest.raises(ValueError, match="margin"):
+        boxwood.DynamicTree(margin=-1)
