@@ -128,7 +128,7 @@ def _f(x, digits: int = 2) -> str:
 
 def tables(reports: list[dict]) -> str:
     """Markdown: ray rates, build times, Embree's scene builds, and the binary builder comparison."""
-    lines = ["### Mrays/s (boxwood binary path vs Embree rtcIntersect1/rtcOccluded1; Embree16 = rtcIntersect16)", "",
+    lines = ["### Mrays/s (boxwood default path (8-wide SIMD) vs Embree rtcIntersect1/rtcOccluded1; Embree16 = rtcIntersect16)", "",
              "| mesh | tris | workload | rays | threads | boxwood closest | Embree closest | ratio | Embree16 | ratio16 "
              "| boxwood any | Embree any | ratio | ties | disagree |",
              "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]

@@ -151,9 +151,13 @@ double median(std::vector<double> v) {
 // ---------------------------------------------------------------------------------------------------------------
 // boxwood: the default recipe over make_triangles, and the one function that calls its ray kernels.
 
-// What trace_boxwood reads; a layout conversion (e.g. to the 8-wide nodes) belongs in prepare_boxwood.
+// What trace_boxwood reads: a MeshBvh, whose ray queries run the 8-wide SIMD kernels (the library's default
+// for float meshes). prepare_boxwood (re)builds that wide form for trees made outside build_mesh_bvh.
 using BoxwoodScene = boxwood::MeshBvh<float>;
-BoxwoodScene prepare_boxwood(boxwood::MeshBvh<float> mesh, boxwood::ThreadPool* /*pool*/) { return mesh; }
+BoxwoodScene prepare_boxwood(boxwood::MeshBvh<float> mesh, boxwood::ThreadPool* pool) {
+    if (mesh.wide.empty()) boxwood::refresh_wide(mesh, pool);
+    return mesh;
+}
 
 std::vector<boxwood::Triangle<float>> boxwood_triangles(const Input& in, boxwood::ThreadPool* pool) {
     return boxwood::make_triangles<float>(
@@ -174,22 +178,21 @@ BoxwoodScene build_boxwood(const Input& in, boxwood::ThreadPool* pool) {
 // The boxwood side of every timed pass and every check: rays [begin, end).
 void trace_boxwood(const BoxwoodScene& scene, Query query, std::span<const Ray<float>> rays, std::size_t begin,
                    std::size_t end, Results& out) {
-    const std::span<const boxwood::Triangle<float>> tris(scene.triangles);
     if (query == Query::closest) {
         for (std::size_t i = begin; i < end; ++i) {
-            const boxwood::Hit<float> hit = boxwood::intersect(scene.bvh, tris, rays[i]);
+            const boxwood::Hit<float> hit = boxwood::intersect(scene, rays[i]);
             out.t[i] = hit.t;
             out.prim[i] = hit.prim;
         }
     } else {
-        for (std::size_t i = begin; i < end; ++i) out.occluded[i] = boxwood::occluded(scene.bvh, tris, rays[i]);
+        for (std::size_t i = begin; i < end; ++i) out.occluded[i] = boxwood::occluded(scene, rays[i]);
     }
 }
 
 // A tree from any builder as a BoxwoodScene: triangles stored in its leaf order, as build_mesh_bvh does.
 BoxwoodScene scene_of(boxwood::BinaryBvh<float> bvh, std::span<const boxwood::Triangle<float>> tris,
                       boxwood::ThreadPool* pool) {
-    boxwood::MeshBvh<float> mesh{std::move(bvh), std::vector<boxwood::Triangle<float>>(tris.size())};
+    boxwood::MeshBvh<float> mesh{std::move(bvh), std::vector<boxwood::Triangle<float>>(tris.size()), {}};
     for (std::size_t i = 0; i < tris.size(); ++i) mesh.triangles[i] = tris[mesh.bvh.prim_ids[i]];
     return prepare_boxwood(std::move(mesh), pool);
 }
