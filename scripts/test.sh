@@ -4,23 +4,30 @@
 source "$(dirname "${BASH_SOURCE[0]}")/setup.sh"
 JOBS="${JOBS:-$(nproc)}"
 
-echo "== C++ tests (Release)"
+echo "== C++ tests (Release) (at ${SECONDS}s)"
 cmake -S . -B build/release -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
 cmake --build build/release -j "$JOBS"
 ctest --test-dir build/release --output-on-failure -j "$JOBS"
 
-echo "== C++ tests (ASan + UBSan)"
+echo "== C++ tests (ASan + UBSan) (at ${SECONDS}s)"
 cmake -S . -B build/asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DBOXWOOD_SANITIZE=address,undefined >/dev/null
 cmake --build build/asan -j "$JOBS"
 ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
     ctest --test-dir build/asan --output-on-failure -j "$JOBS" -E consumer_
 
-echo "== C++ tests (TSan: the thread pool and the parallel builders)"
+echo "== C++ tests (TSan: the thread pool and every test that runs one structure from several threads) (at ${SECONDS}s)"
 cmake -S . -B build/tsan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DBOXWOOD_SANITIZE=thread >/dev/null
 cmake --build build/tsan -j "$JOBS" --target test_thread_pool test_binned_sah test_sweep_sah test_lbvh test_ploc \
-    test_optimizers test_morton_sort
-TSAN_OPTIONS=halt_on_error=1 ctest --test-dir build/tsan --output-on-failure -j "$JOBS" --no-tests=error \
-    -R "ThreadPool|Parallel|BinnedSah\\.|RadixSort|Collapse\\.|Reinsertion\\."
+    test_optimizers test_morton_sort test_scene test_refit test_dynamic_tree test_update_policy test_wide_traverse \
+    test_spatial_split test_treelet test_hlbvh test_overlap_query test_collide test_mesh_distance test_frustum \
+    test_closest_point test_winding test_signed_distance
+TSAN_REGEX="ThreadPool|Parallel|BinnedSah\\.|RadixSort|Collapse\\.|Reinsertion\\."
+TSAN_REGEX+="|Scene\\.BatchEqualsSingleAcrossThreads|RefitThreads\\.|ThreadCountDoesNotChangeBytes|DynamicTreeThreads\\."
+TSAN_REGEX+="|UpdatePolicy\\.PartialRebuildBytesDoNotDependOnThreads|WideTraverse\\.BatchesAndConcurrentQueries"
+TSAN_REGEX+="|SpatialSplit\\.(SameBytesForEveryThreadCount|ConcurrentQueriesOnOneMesh)|Treelet\\.SameBytesForEveryThreadCount"
+TSAN_REGEX+="|Hlbvh\\.SameBytesForEveryThreadCount|OverlapQueryThreads\\.|CollideThreads\\.|MeshDistanceThreads\\."
+TSAN_REGEX+="|FrustumThreads\\.|BatchesAndThreadsAgree|BatchThreadsAndValidation|BatchesThreadsAndValidation"
+TSAN_OPTIONS=halt_on_error=1 ctest --test-dir build/tsan --output-on-failure -j "$JOBS" --no-tests=error -R "$TSAN_REGEX"
 
-echo "== Python tests"
+echo "== Python tests (at ${SECONDS}s)"
 python -m pytest -q tests/python
