@@ -13,10 +13,12 @@ int main() {
     const auto triangles = make_triangles<float>(  // throws InputError naming the first bad element
         vertices.size(), [&](std::size_t i) { return vertices[i]; },
         faces.size(), [&](std::size_t i) { return faces[i]; }, &pool);
-    const MeshBvh<float> mesh = build_mesh_bvh<float>(triangles, {}, &pool);
+    const MeshBvh<float> mesh = build_mesh_bvh<float>(triangles, {}, &pool);  // binned SAH + its 8-wide form
 
     const Ray<float> ray{{0.25f, 0.5f, 1.0f}, 0.0f, {0.0f, 0.0f, -1.0f}};
-    const Hit<float> hit = intersect<float>(mesh.bvh, mesh.triangles, ray);
-    std::printf("t = %g, triangle %u, sah cost %.2f\n", hit.t, hit.prim, compute_metrics(mesh.bvh).sah_cost);
-    return hit.found() ? 0 : 1;
+    const Hit<float> hit = intersect(mesh, ray);  // AVX-512, AVX2 or scalar, as the CPU allows
+    const ClosestPoint<float> near = closest_point(mesh, Vec3<float>{2.0f, 0.5f, 0.0f});
+    std::printf("t = %g, triangle %u, sah cost %.2f, closest distance %g\n", hit.t, hit.prim,
+                compute_metrics(mesh.bvh).sah_cost, near.distance);
+    return hit.found() && near.distance == 1.0f ? 0 : 1;
 }

@@ -12,3 +12,5 @@ hits = bvh.intersect(origins, directions)
 print(hits.t, hits.prim_id)                 # [ 1. inf] [ 1 -1]
 print(bvh.occluded(origins, directions))    # [ True False]
 print(bvh.stats()["sah_cost"])
+closest = bvh.closest_point(np.array([[2.0, 0.5, 0.0]], dtype=np.float32))
+print(closest.distance, closest.prim_id)    # [1.] [0]
