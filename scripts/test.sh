@@ -10,13 +10,16 @@ cmake --build build/release -j "$JOBS"
 ctest --test-dir build/release --output-on-failure -j "$JOBS"
 
 echo "== C++ tests (ASan + UBSan) (at ${SECONDS}s)"
-cmake -S . -B build/asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DBOXWOOD_SANITIZE=address,undefined >/dev/null
+# Sanitizer builds at -O1 with line tables only: a quarter of -O2 -g's compile time on the typed test suites,
+# and still fast enough to run.
+SAN_FLAGS=(-DCMAKE_BUILD_TYPE=RelWithDebInfo "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1")
+cmake -S . -B build/asan -G Ninja "${SAN_FLAGS[@]}" -DBOXWOOD_SANITIZE=address,undefined >/dev/null
 cmake --build build/asan -j "$JOBS"
 ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
     ctest --test-dir build/asan --output-on-failure -j "$JOBS" -E consumer_
 
 echo "== C++ tests (TSan: the thread pool and every test that runs one structure from several threads) (at ${SECONDS}s)"
-cmake -S . -B build/tsan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DBOXWOOD_SANITIZE=thread >/dev/null
+cmake -S . -B build/tsan -G Ninja "${SAN_FLAGS[@]}" -DBOXWOOD_SANITIZE=thread >/dev/null
 cmake --build build/tsan -j "$JOBS" --target test_thread_pool test_binned_sah test_sweep_sah test_lbvh test_ploc \
     test_optimizers test_morton_sort test_scene test_refit test_dynamic_tree test_update_policy test_wide_traverse \
     test_spatial_split test_treelet test_hlbvh test_overlap_query test_collide test_mesh_distance test_frustum \

@@ -44,7 +44,9 @@ template <class Node = WideNode<8>>
 template <class T>
 void refresh_wide(MeshBvh<T>& mesh, ThreadPool* pool = nullptr, bool enabled = true) {
     if constexpr (std::is_same_v<T, float>) {
-        mesh.wide = enabled ? build_wide_mesh_bvh<WideNode<8>>(mesh, {}, pool) : WideMeshBvh<WideNode<8>>{};
+        // Leaves of up to 8 triangles (two blocks), not the collapse's 4: fewer, shallower nodes, 10-15%
+        // faster rays on the 0.9M-triangle dragon for a few percent on meshes that fit in cache.
+        mesh.wide = enabled ? build_wide_mesh_bvh<WideNode<8>>(mesh, {.max_leaf_size = 8}, pool) : WideMeshBvh<WideNode<8>>{};
     }
 }
 

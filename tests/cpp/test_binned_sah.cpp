@@ -388,7 +388,7 @@ TEST(BinnedSah, BuildMeshBvhStoresTrianglesInLeafOrder) {
         const Triangle<float>& want = tris[mesh.bvh.prim_ids[i]];
         EXPECT_EQ(std::memcmp(&mesh.triangles[i], &want, sizeof want), 0) << i;
     }
-    EXPECT_EQ(mesh.bytes(), mesh.bvh.bytes() + tris.size() * sizeof(Triangle<float>));
+    EXPECT_EQ(mesh.bytes(), mesh.bvh.bytes() + tris.size() * sizeof(Triangle<float>) + mesh.wide.bytes());
     EXPECT_EQ(check_tree<float>(mesh.bvh, boxes_of(tris), {8, true}), "");
 }
 

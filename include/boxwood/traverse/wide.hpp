@@ -6,8 +6,9 @@
 // The algorithm is traverse/ray_single.hpp's, widened as in Wald, Benthin and Boulos, "Getting Rid of
 // Packets" (RT 2008) and Embree's BVH8 kernels: one slab test for all children of a node (per-ray near and
 // far plane rows chosen by the ray's octant, so no per-child min/max), hit children visited nearest first
-// (the nearest is taken at once, the others pushed farthest first), popped entries culled against the
-// current tmax. Boxes are clipped against tmax widened by 2 gamma(3) for the reason given in
+// for closest hit (the nearest is taken at once, the others pushed farthest first; any hit takes them in
+// lane order, since its first hit ends the search), prefetched when there are several, popped entries
+// culled against the current tmax. Boxes are clipped against tmax widened by 2 gamma(3) for the reason given in
 // ray_single.hpp, and the leaf test is the block form of the watertight test, so results equal the binary
 // path's (the same t, (u, v) and hit/miss; the same prim except between exact ties).
 //

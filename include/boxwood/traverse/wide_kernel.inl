@@ -25,6 +25,21 @@ BOXWOOD_WIDE_TARGET inline unsigned hit_children(const Node& node, const WideRay
     return L::le(tn, tf) & L::valid(node);
 }
 
+// Asks for the cache lines of a child: its node, or a leaf's first two blocks.
+template <class Node>
+BOXWOOD_WIDE_TARGET inline void prefetch_child(const Node* nodes, const TriangleBlock* blocks, std::uint32_t word) {
+    const char* p;
+    std::size_t bytes;
+    if (wide::is_leaf(word)) {
+        p = reinterpret_cast<const char*>(blocks + wide::leaf_first(word));
+        bytes = (wide::leaf_count(word) > 1 ? 2 : 1) * sizeof(TriangleBlock);
+    } else {
+        p = reinterpret_cast<const char*>(nodes + word);
+        bytes = sizeof(Node);
+    }
+    for (std::size_t o = 0; o < bytes; o += 64) __builtin_prefetch(p + o);
+}
+
 // Closest hit (AnyHit false: fills `hit`, returns false) or any hit (returns whether one was found).
 template <class L, class Node, bool AnyHit>
 BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blocks, const Ray<float>& ray,
@@ -61,6 +76,17 @@ BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blo
             if (mask) {
                 if ((mask & (mask - 1)) == 0) {
                     word = node.child[__builtin_ctz(mask)];
+                    continue;
+                }
+                // Several children: the ones not taken now wait on the stack while the nearest is
+                // traversed, so fetching them now hides their cache misses (nodes and blocks rarely stay
+                // in cache on large meshes).
+                for (unsigned m = mask; m; m &= m - 1) prefetch_child<Node>(nodes, blocks, node.child[__builtin_ctz(m)]);
+                if constexpr (AnyHit) {
+                    // Any hit ends at the first one found, so order buys little: lowest lane next, no sort.
+                    word = node.child[__builtin_ctz(mask)];
+                    for (mask &= mask - 1; mask; mask &= mask - 1)
+                        stack[size++] = Entry{node.child[__builtin_ctz(mask)], -std::numeric_limits<float>::infinity()};
                     continue;
                 }
                 // Nearest child next, the others pushed farthest first (insertion sort: at most N entries).
