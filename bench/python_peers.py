@@ -1,16 +1,21 @@
-"""The same rays through boxwood and the Python ray casters people switch from, hits checked to agree.
+"""The protocol's rays through boxwood and the Python ray casters people switch from, results checked to agree.
 
-    .venv/bin/python bench/python_peers.py [mesh.ply] [--rays N] [--repeats R]
+    .venv/bin/python bench/python_peers.py [MESH ...] [--width W --height H] [--random N] [--repeats R]
 
-Peers (each optional; a missing one is reported and skipped): Open3D's RaycastingScene (Embree), embreex
-(Embree, one thread), Warp's wp.mesh_query_ray on the CPU device (one thread). Call shapes are those of
-/work/shared/PEER_APIS.md. Every peer's closest-hit answer is compared with boxwood's before it is timed
-(hit/miss agreement, and the 99.9th percentile of the relative t difference); the table gives Mrays/s (median of --repeats) and the ratio
-to boxwood on the same number of threads. Build times are not included.
+Workloads (../shared/BENCHMARK_PROTOCOL.md, from boxwood.workloads): camera (W x H pinhole rays), diffuse (one
+cosine-weighted bounce from each camera hit, seed 1) and random (N rays, origins in the box, directions on the
+sphere, seed 1). Peers (each optional; a missing one is reported and skipped), called as /work/shared/PEER_APIS.md
+measured them: Open3D's RaycastingScene (Embree inside, all threads: cast_rays / test_occlusions), embreex
+(Embree 4, one thread: INTERSECT / OCCLUDED), Warp on the CPU device (one thread: mesh_query_ray /
+mesh_query_ray_anyhit). Each peer's answers are compared with boxwood's before it is timed: hit/miss agreement on
+at least 99.9% of rays and the 99.9th percentile of the relative t difference below 1e-3 (rays through shared
+edges may legitimately differ); a row that fails prints "disagrees" and no ratio. Each figure is the median of
+--repeats; the ratio is boxwood's Mrays/s over the peer's at the same thread count. Build times are not included.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -18,7 +23,7 @@ import time
 import numpy as np
 
 import boxwood
-from boxwood import scene
+from boxwood import scene, workloads
 
 
 def _time(fn, repeats):
@@ -32,7 +37,7 @@ def _time(fn, repeats):
 
 
 def peers(V, F):
-    """name -> (threads, closest-hit function returning (t, prim) with inf / -1 on a miss), or an error string."""
+    """name -> (threads or None for all, closest(o, d, threads) -> (t, prim), anyhit(o, d, threads) -> bool), or why not."""
     out = {}
     try:
         import open3d as o3d
@@ -40,14 +45,20 @@ def peers(V, F):
         rs = o3d.t.geometry.RaycastingScene()
         rs.add_triangles(o3d.core.Tensor(V), o3d.core.Tensor(F.astype(np.uint32)))
 
+        def o3d_rays(o, d):
+            return o3d.core.Tensor(np.ascontiguousarray(np.concatenate([o, d], 1), np.float32))
+
         def o3d_cast(o, d, threads):
-            r = rs.cast_rays(o3d.core.Tensor(np.concatenate([o, d], 1)), nthreads=threads)
+            r = rs.cast_rays(o3d_rays(o, d), nthreads=threads)
             t = r["t_hit"].numpy()
             prim = r["primitive_ids"].numpy().astype(np.int64)
             prim[~np.isfinite(t)] = -1
             return t, prim
 
-        out["open3d RaycastingScene"] = (None, o3d_cast)
+        def o3d_occluded(o, d, threads):
+            return rs.test_occlusions(o3d_rays(o, d), nthreads=threads).numpy().astype(bool)
+
+        out["open3d RaycastingScene"] = (None, o3d_cast, o3d_occluded)
     except ImportError as error:
         out["open3d RaycastingScene"] = f"not installed ({error})"
     try:
@@ -62,7 +73,10 @@ def peers(V, F):
             t = np.where(prim >= 0, r["tfar"], np.inf)
             return t, prim
 
-        out["embreex"] = (1, embree_cast)
+        def embree_occluded(o, d, threads):
+            return np.asarray(es.run(o, d, query="OCCLUDED")) != -1
+
+        out["embreex"] = (1, embree_cast, embree_occluded)
     except ImportError as error:
         out["embreex"] = f"not installed ({error})"
     try:
@@ -85,6 +99,14 @@ def peers(V, F):
                 t[i] = wp.inf
                 face[i] = -1
 
+        @wp.kernel
+        def anyhit(mesh_id: wp.uint64, o: wp.array(dtype=wp.vec3), d: wp.array(dtype=wp.vec3),
+                   hit: wp.array(dtype=int)):
+            i = wp.tid()
+            hit[i] = 0
+            if wp.mesh_query_ray_anyhit(mesh_id, o[i], d[i], 1.0e30):
+                hit[i] = 1
+
         def warp_cast(o, d, threads):
             n = len(o)
             t = wp.empty(n, dtype=float, device="cpu")
@@ -93,62 +115,99 @@ def peers(V, F):
                                            wp.array(d, dtype=wp.vec3, device="cpu"), t, face], device="cpu")
             return t.numpy(), face.numpy().astype(np.int64)
 
-        out["warp (cpu)"] = (1, warp_cast)
+        def warp_occluded(o, d, threads):
+            hit = wp.empty(len(o), dtype=int, device="cpu")
+            wp.launch(anyhit, dim=len(o), inputs=[mesh.id, wp.array(o, dtype=wp.vec3, device="cpu"),
+                                                 wp.array(d, dtype=wp.vec3, device="cpu"), hit], device="cpu")
+            return hit.numpy() != 0
+
+        out["warp (cpu)"] = (1, warp_cast, warp_occluded)
     except ImportError as error:
         out["warp (cpu)"] = f"not installed ({error})"
     return out
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("mesh", nargs="?")
-    p.add_argument("--rays", type=int, default=200_000)
-    p.add_argument("--repeats", type=int, default=5)
-    args = p.parse_args(argv)
-    if args.mesh:
-        from boxwood import meshio
+def workload_rays(V, F, bvh, width, height, random_n):
+    lo, hi = workloads.bounds(V)
+    o, d = workloads.camera_rays(lo, hi, width, height)
+    hits = bvh.intersect(o, d)
+    do, dd, _ = workloads.diffuse_rays(V, F, o, d, hits)
+    ro, rd = workloads.random_rays(lo, hi, random_n)
+    return {"camera": (o, d), "diffuse": (do, dd), "random": (ro, rd)}
 
-        V, F = meshio.load_mesh(args.mesh)
-    else:
-        V, F = scene.default_scene()
+
+def agreement(ref, t, prim):
+    """(fraction of rays with the same hit/miss, 99.9th percentile of |dt|/t where both hit)."""
+    hit = prim >= 0
+    agree = float(np.mean(hit == ref.hit))
+    both = hit & ref.hit
+    rel = float(np.quantile(np.abs(t[both] - ref.t[both]) / np.maximum(ref.t[both], 1e-30), 0.999)) if both.any() else 0.0
+    return agree, rel
+
+
+def bench_mesh(name, V, F, args):
     V = np.ascontiguousarray(V, np.float32)
     F = np.ascontiguousarray(F, np.int32)
-    o, d = _rays(V, args.rays)
     bvh = boxwood.BVH(V, F)
-    ref = bvh.intersect(o, d)
-    print(f"{len(F)} triangles, {len(o)} rays, median of {args.repeats}; boxwood {boxwood.__version__}")
-    print(f"{'library':28s} {'threads':>7s} {'agree':>8s} {'p99.9 dt/t':>10s} {'Mrays/s':>9s} {'vs boxwood':>10s}")
-    base = {}
-    for threads in sorted({1, boxwood.get_num_threads()}):
-        s = _time(lambda: bvh.intersect(o, d, threads=threads), args.repeats)
-        base[threads] = s
-        print(f"{'boxwood':28s} {threads:7d} {'-':>8s} {'-':>10s} {len(o) / s / 1e6:9.2f} {1.0:10.2f}")
-    for name, peer in peers(V, F).items():
-        if isinstance(peer, str):
-            print(f"{name:28s} {peer}")
-            continue
-        fixed, fn = peer
-        threads = fixed or boxwood.get_num_threads()
-        t, prim = fn(o, d, threads)
-        agree = np.mean((prim >= 0) == ref.hit)
-        both = (prim >= 0) & ref.hit
-        # The 99.9th percentile: grazing rays (edges, silhouettes) may differ legitimately in a few cases.
-        rel = np.quantile(np.abs(t[both] - ref.t[both]) / np.maximum(ref.t[both], 1e-30), 0.999) if both.any() else 0.0
-        s = _time(lambda: fn(o, d, threads), args.repeats)
-        ratio = base.get(threads, base[max(base)]) / s
-        print(f"{name:28s} {threads:7d} {agree:8.5f} {rel:10.2e} {len(o) / s / 1e6:9.2f} {ratio:10.2f}")
-        if agree < 0.999 or rel > 1e-3:
-            print(f"  {name} disagrees with boxwood", file=sys.stderr)
+    sets = workload_rays(V, F, bvh, args.width, args.height, args.random)
+    peer_fns = peers(V, F)
+    all_threads = boxwood.get_num_threads()
+    rows = []
+    for wname, (o, d) in sets.items():
+        ref = bvh.intersect(o, d)
+        ref_occ = np.asarray(bvh.occluded(o, d))
+        base = {}
+        for threads in sorted({1, all_threads}):
+            base[threads] = (_time(lambda: bvh.intersect(o, d, threads=threads), args.repeats),
+                             _time(lambda: bvh.occluded(o, d, threads=threads), args.repeats))
+            rows.append((name, len(F), wname, len(o), "boxwood", threads, "-", len(o) / base[threads][0] / 1e6, 1.0,
+                         len(o) / base[threads][1] / 1e6, 1.0))
+        for pname, peer in peer_fns.items():
+            if isinstance(peer, str):
+                continue
+            fixed, cast, occ = peer
+            threads = fixed or all_threads
+            t, prim = cast(o, d, threads)
+            agree, rel = agreement(ref, t, prim)
+            occ_agree = float(np.mean(occ(o, d, threads) == ref_occ))
+            ok = agree >= 0.999 and rel <= 1e-3 and occ_agree >= 0.999
+            check = f"{agree:.5f}/{occ_agree:.5f}" if ok else f"disagrees ({agree:.5f}, {rel:.1e}, {occ_agree:.5f})"
+            s_cast = _time(lambda: cast(o, d, threads), args.repeats)
+            s_occ = _time(lambda: occ(o, d, threads), args.repeats)
+            b = base.get(threads, base[max(base)])
+            rows.append((name, len(F), wname, len(o), pname, threads, check, len(o) / s_cast / 1e6,
+                         s_cast / b[0] if ok else float("nan"), len(o) / s_occ / 1e6, s_occ / b[1] if ok else float("nan")))
+    missing = [f"{p}: {why}" for p, why in peer_fns.items() if isinstance(why, str)]
+    return rows, missing
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("meshes", nargs="*", help="mesh files (default: the embedded default scene)")
+    p.add_argument("--width", type=int, default=1024)
+    p.add_argument("--height", type=int, default=1024)
+    p.add_argument("--random", type=int, default=2**20, help="rays in the random workload")
+    p.add_argument("--repeats", type=int, default=3)
+    args = p.parse_args(argv)
+    from boxwood import meshio
+
+    meshes = [(os.path.basename(m), *meshio.load_mesh(m)) for m in args.meshes] or [("default scene", *scene.default_scene())]
+    print(f"boxwood {boxwood.__version__}, {boxwood.get_num_threads()} threads; median of {args.repeats}; "
+          "ratio = boxwood Mrays/s / peer Mrays/s at the same thread count")
+    print()
+    print("| mesh | tris | workload | rays | library | threads | agree (closest/any) | closest Mrays/s | boxwood x | "
+          "any-hit Mrays/s | boxwood x |")
+    print("|---|---:|---|---:|---|---:|---|---:|---:|---:|---:|")
+    missing = set()
+    for name, V, F in meshes:
+        rows, miss = bench_mesh(name, V, F, args)
+        missing.update(miss)
+        for r in rows:
+            print(f"| {r[0]} | {r[1]:,} | {r[2]} | {r[3]:,} | {r[4]} | {r[5]} | {r[6]} | {r[7]:.2f} | {r[8]:.2f} | "
+                  f"{r[9]:.2f} | {r[10]:.2f} |", flush=True)
+    for m in sorted(missing):
+        print(f"skipped {m}", file=sys.stderr)
     return 0
-
-
-def _rays(V, n, seed=0):
-    rng = np.random.default_rng(seed)
-    lo, hi = V.min(0), V.max(0)
-    o = (lo + hi) / 2 + rng.standard_normal((n, 3)) * (hi - lo)
-    # Aimed near (not exactly at) vertices: a ray through a vertex is a legitimate tie between libraries.
-    d = V[rng.integers(0, len(V), n)] + rng.normal(0, 1e-3, (n, 3)) * (hi - lo) - o
-    return o.astype(np.float32), d.astype(np.float32)
 
 
 if __name__ == "__main__":
