@@ -26,6 +26,7 @@
 #include "boxwood/primitive/point_triangle.hpp"
 #include "boxwood/primitive/triangle_box.hpp"
 #include "boxwood/query/closest_point.hpp"
+#include "boxwood/query/overlap.hpp"
 #include "boxwood/traverse/batch.hpp"
 #include "boxwood/traverse/ray_single.hpp"
 #include "boxwood/traverse/region.hpp"
@@ -221,10 +222,8 @@ public:
         const Aabb<T> box{centre - Vec3<T>(radius), centre + Vec3<T>(radius)};
         collect(box, mask, [&](const Triangle<T>& world) {
             return closest_point_on_triangle(centre, world).distance_squared <= r2;
-        }, [&](const Aabb<T>& world_node) {
-            const Vec3<T> far = max(abs(world_node.lo - centre), abs(world_node.hi - centre));
-            return dot(far, far) <= r2;
-        }, instance_out, prim_out);
+        }, [&](const Aabb<T>& world_node) { return detail::box_point_farthest_squared(world_node, centre) <= r2; },
+                instance_out, prim_out);
     }
 
     // Batched forms, spread over the pool.
@@ -325,7 +324,7 @@ private:
     void collect(const Aabb<T>& region, std::uint32_t mask, Exact&& exact, Inside&& inside,
                  std::vector<std::uint32_t>& instance_out, std::vector<std::uint32_t>& prim_out) const {
         check_committed();
-        struct NoState {};
+        using detail::NoState;
         std::vector<std::uint32_t> hit_instances;
         traverse_region(tlas_, NoState{}, [&](const BinaryNode<T>& node, NoState&) {
             return detail::boxes_overlap(node.bounds(), region) ? Containment::crossing : Containment::outside;
