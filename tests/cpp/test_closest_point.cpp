@@ -222,3 +222,67 @@ TYPED_TEST(ClosestPointTest, BatchesAndThreadsAgree) {
 }
 
 }  // namespace
+
+// The 8-wide nearest traversal (traverse/nearest_wide.hpp) with each kernel the CPU runs, against brute force:
+// the scalar kernel tests every triangle whose box is in reach, the AVX2 one skips triangles by a double
+// estimate and its slack, which must never skip the answer. Far points (40 diagonals away) and tiny triangles
+// far from the point are where the estimate's error is largest.
+TEST(ClosestPointWide, EveryKernelMatchesBruteForce) {
+    std::vector<NamedScene> all = scenes();
+    {
+        // Tiny triangles (1e-4) spread over a 1e3 box: points are 1e7 triangle sizes away.
+        std::vector<Triangle<float>> tiny = make_soup(3000, 9, 1e3f);
+        for (Triangle<float>& t : tiny) {
+            t.p1 = t.p0 + (t.p1 - t.p0) * 1e-7f;
+            t.p2 = t.p0 + (t.p2 - t.p0) * 1e-7f;
+        }
+        all.push_back({"tiny_far", tiny});
+    }
+    for (const NamedScene& s : all) {
+        const MeshBvh<float> mesh = build_mesh_bvh<float>(s.tris);
+        ASSERT_FALSE(mesh.wide.empty()) << s.name;
+        const std::size_t n = s.name == "bunny" ? 100 : 1500;
+        const auto points = query_points_around<float>(s.tris, n, 23);
+        for (Isa isa : {Isa::scalar, Isa::avx2, Isa::avx512}) {
+            if (!cpu_supports(isa)) continue;
+            for (std::size_t i = 0; i < points.size(); ++i) {
+                const Vec3<float>& p = points[i];
+                float radius2 = std::numeric_limits<float>::infinity();
+                ClosestPoint<float> got;
+                PointTriangleResult<float> best{};
+                traverse_nearest_wide(mesh.wide.nodes.data(), mesh.wide.blocks.data(), p, radius2,
+                                      [&](const TriangleBlock& block, unsigned lane) {
+                                          const auto r = closest_point_on_triangle(p, block.triangle(lane));
+                                          if (r.distance_squared < radius2 || !got.found()) {
+                                              radius2 = r.distance_squared;
+                                              best = r;
+                                              got.prim = block.prim[lane];
+                                          }
+                                      }, isa);
+                got.distance = std::sqrt(best.distance_squared);
+                got.point = best.point;
+                got.u = best.u;
+                got.v = best.v;
+                got.feature = best.feature;
+                expect_closest(std::span<const Triangle<float>>(s.tris), p, got,
+                               s.name + " " + std::string(name(isa)) + " point " + std::to_string(i));
+            }
+        }
+    }
+}
+
+// closest_point on a float mesh takes the wide path when the wide form is built and the binary one when it is
+// not; both give the oracle's distance.
+TEST(ClosestPointWide, WideAndBinaryPathsAgree) {
+    const std::vector<Triangle<float>> tris = make_sphere(4, {1, 2, 3}, 5).triangles();
+    const MeshBvh<float> wide = build_mesh_bvh<float>(tris);
+    MeshBvh<float> binary = wide;
+    binary.wide = {};
+    for (const Vec3<float>& p : query_points_around<float>(tris, 2000, 29)) {
+        for (float limit : {std::numeric_limits<float>::infinity(), 0.5f}) {
+            const ClosestPoint<float> a = closest_point(wide, p, limit), b = closest_point(binary, p, limit);
+            ASSERT_EQ(a.found(), b.found());
+            EXPECT_EQ(a.distance, b.distance);
+        }
+    }
+}

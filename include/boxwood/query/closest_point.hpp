@@ -12,12 +12,14 @@
 #include <limits>
 #include <span>
 #include <stdexcept>
+#include <type_traits>
 
 #include "boxwood/build/config.hpp"
 #include "boxwood/math/ray_box.hpp"
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/primitive/point_triangle.hpp"
 #include "boxwood/traverse/batch.hpp"
+#include "boxwood/traverse/nearest_wide.hpp"
 
 namespace boxwood {
 
@@ -134,9 +136,33 @@ template <class T>
 [[nodiscard]] ClosestPoint<T> closest_point(const MeshBvh<T>& mesh, const Vec3<T>& p,
                                             T max_distance = std::numeric_limits<T>::infinity()) {
     detail::check_max_distance(max_distance);
+    ClosestPoint<T> out;
+    if constexpr (std::is_same_v<T, float>) {
+        // Float meshes: the 8-wide form where it is built (the same exact test on the same triangles, so the
+        // same distance; between exact ties the prim may differ).
+        if (!mesh.wide.empty()) {
+            T radius2 = max_distance * max_distance;
+            PointTriangleResult<T> best{};
+            traverse_nearest_wide(mesh.wide.nodes.data(), mesh.wide.blocks.data(), p, radius2,
+                                  [&](const TriangleBlock& block, unsigned lane) {
+                                      const PointTriangleResult<T> r = closest_point_on_triangle(p, block.triangle(lane));
+                                      if (r.distance_squared < radius2 || (out.prim == invalid_id && r.distance_squared <= radius2)) {
+                                          radius2 = r.distance_squared;
+                                          best = r;
+                                          out.prim = block.prim[lane];
+                                      }
+                                  });
+            if (out.prim == invalid_id) return out;
+            out.distance = std::sqrt(best.distance_squared);
+            out.point = best.point;
+            out.u = best.u;
+            out.v = best.v;
+            out.feature = best.feature;
+            return out;
+        }
+    }
     PointTriangleResult<T> r{};
     const std::uint32_t slot = detail::closest_slot(mesh, p, max_distance, r, [](std::uint32_t) { return false; });
-    ClosestPoint<T> out;
     if (slot == invalid_id) return out;
     out.distance = std::sqrt(r.distance_squared);
     out.prim = mesh.bvh.prim_ids[slot];

@@ -1,0 +1,263 @@
+#pragma once
+// The shrinking-radius nearest traversal of query/closest_point.hpp over the 8-wide form of a float mesh
+// (WideNode<8> over 4-triangle blocks): the distance from the point to all eight child boxes in one pass,
+// the nearest child taken next and the others pushed farthest first, a popped entry dropped when it lies
+// beyond the radius as it is by then.
+//
+// Leaf blocks are filtered before any exact test: for the four triangles of a block at once, the distance
+// from the point to each triangle's own bounding box, a lower bound of the distance to the triangle, so only
+// triangles that might lie within the radius reach the exact (and comparatively costly) point-triangle test.
+// Both box distances are the same expression as box_distance_squared (4 roundings) and are compared against
+// the radius widened by 2 gamma(4), as the binary traversal does, so nothing the binary traversal would test
+// is pruned here.
+//
+// Kernels: AVX2 (run on AVX-512 CPUs too: eight floats per node fill one ymm register) and portable
+// scalar, chosen at run time like the ray kernels of traverse/wide.hpp.
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <type_traits>
+
+#include "boxwood/build/config.hpp"
+#include "boxwood/math/ray_box.hpp"
+#include "boxwood/node/wide.hpp"
+#include "boxwood/primitive/triangle_block.hpp"
+#include "boxwood/simd/cpu.hpp"
+
+#if BOXWOOD_X86
+#include <immintrin.h>
+#endif
+
+namespace boxwood {
+
+namespace detail {
+
+inline constexpr float nearest_widen = 1.0f + 2.0f * gamma_bound<float>(4);
+
+struct NearestEntry {
+    std::uint32_t word;
+    float d2;
+};
+// Each inner node pushes at most 7 entries and the path holds at most max_tree_depth + 1 nodes.
+inline constexpr std::size_t nearest_stack_size = 7 * (max_tree_depth + 1);
+
+// The lanes of `mask` (bit l: child l within reach) in the order they are to be visited: the nearest child
+// is returned, the others pushed farthest first.
+inline std::uint32_t push_children(const WideNode<8>& node, unsigned mask, const float* d2, NearestEntry* stack,
+                                   std::size_t& size) {
+    NearestEntry sorted[8];
+    std::size_t k = 0;
+    for (; mask; mask &= mask - 1) {
+        const unsigned l = unsigned(__builtin_ctz(mask));
+        const NearestEntry e{node.child[l], d2[l]};
+        std::size_t j = k++;
+        for (; j > 0 && sorted[j - 1].d2 < e.d2; --j) sorted[j] = sorted[j - 1];
+        sorted[j] = e;
+    }
+    for (std::size_t j = 0; j + 1 < k; ++j) stack[size++] = sorted[j];
+    return sorted[k - 1].word;
+}
+
+// Lanes of a node holding a child.
+inline unsigned valid_children(const WideNode<8>& node) {
+    unsigned m = 0;
+    for (unsigned l = 0; l < 8; ++l) m |= unsigned(node.child[l] != wide::empty_child) << l;
+    return m;
+}
+
+// Squared distances from p to the boxes of a block's four triangles, portable form.
+inline void block_box_distances_scalar(const TriangleBlock& b, const float p[3], float out[4]) {
+    for (std::size_t l = 0; l < 4; ++l) {
+        float d2 = 0.0f;
+        for (std::size_t a = 0; a < 3; ++a) {
+            const float lo = std::min(b.p[0][a][l], std::min(b.p[1][a][l], b.p[2][a][l]));
+            const float hi = std::max(b.p[0][a][l], std::max(b.p[1][a][l], b.p[2][a][l]));
+            const float below = lo - p[a], above = p[a] - hi;
+            const float d = below > 0.0f ? below : above > 0.0f ? above : 0.0f;
+            d2 += d * d;
+        }
+        out[l] = d2;
+    }
+}
+
+// ------------------------------------------------------------------------------------ portable scalar
+namespace nearest_scalar {
+#define BOXWOOD_NEAREST_TARGET
+struct Point {
+    float p[3];
+    explicit Point(const float q[3]) : p{q[0], q[1], q[2]} {}
+};
+inline unsigned child_distances(const WideNode<8>& node, const Point& q, float* d2, float limit) {
+    unsigned m = 0;
+    for (unsigned l = 0; l < 8; ++l) {
+        float s = 0.0f;
+        for (std::size_t a = 0; a < 3; ++a) {
+            const float below = node.bounds[a][l] - q.p[a], above = q.p[a] - node.bounds[a + 3][l];
+            const float d = below > 0.0f ? below : above > 0.0f ? above : 0.0f;
+            s += d * d;
+        }
+        d2[l] = s;
+        m |= unsigned(s <= limit) << l;
+    }
+    return m & valid_children(node);
+}
+inline void block_distances(const TriangleBlock& b, const Point& q, float* d4) { block_box_distances_scalar(b, q.p, d4); }
+// No estimate of the exact distance here: every lane within the box bound gets the exact test.
+inline void block_estimates(const TriangleBlock&, const Point&, double* d2, double* slack) {
+    for (int l = 0; l < 4; ++l) d2[l] = slack[l] = 0.0;
+}
+#include "boxwood/traverse/nearest_wide_kernel.inl"
+#undef BOXWOOD_NEAREST_TARGET
+}  // namespace nearest_scalar
+
+#if BOXWOOD_X86
+// ------------------------------------------------------------------------------------------------- AVX2
+// max(lo - p, p - hi, 0) is the per-axis distance of box_distance_squared: with lo <= hi at most one of the
+// differences is positive, and an empty lane (lo = +inf, hi = -inf) gives +inf, never NaN.
+namespace nearest_avx2 {
+#define BOXWOOD_NEAREST_TARGET BOXWOOD_TARGET_AVX2
+struct Point {
+    __m256 x8, y8, z8;
+    __m128 x4, y4, z4;
+    __m256d d[3];       // the point in double, for block_estimates
+    __m256d magnitude;  // max |p[a]|
+    BOXWOOD_TARGET_AVX2 explicit Point(const float q[3])
+        : x8(_mm256_set1_ps(q[0])), y8(_mm256_set1_ps(q[1])), z8(_mm256_set1_ps(q[2])),
+          x4(_mm_set1_ps(q[0])), y4(_mm_set1_ps(q[1])), z4(_mm_set1_ps(q[2])),
+          d{_mm256_set1_pd(q[0]), _mm256_set1_pd(q[1]), _mm256_set1_pd(q[2])},
+          magnitude(_mm256_set1_pd(std::max(std::fabs(double(q[0])), std::max(std::fabs(double(q[1])), std::fabs(double(q[2])))))) {}
+};
+BOXWOOD_TARGET_AVX2 inline __m256 axis_distance(const float* lo, const float* hi, __m256 p) {
+    const __m256 below = _mm256_sub_ps(_mm256_load_ps(lo), p), above = _mm256_sub_ps(p, _mm256_load_ps(hi));
+    return _mm256_max_ps(_mm256_max_ps(below, above), _mm256_setzero_ps());
+}
+BOXWOOD_TARGET_AVX2 inline unsigned child_distances(const WideNode<8>& node, const Point& q, float* d2, float limit) {
+    const __m256 dx = axis_distance(node.bounds[0], node.bounds[3], q.x8);
+    const __m256 dy = axis_distance(node.bounds[1], node.bounds[4], q.y8);
+    const __m256 dz = axis_distance(node.bounds[2], node.bounds[5], q.z8);
+    // (dx^2 + dy^2) + dz^2, each product rounded, as the scalar sum.
+    const __m256 s = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz));
+    _mm256_store_ps(d2, s);
+    const unsigned within = unsigned(_mm256_movemask_ps(_mm256_cmp_ps(s, _mm256_set1_ps(limit), _CMP_LE_OQ)));
+    const __m256i child = _mm256_load_si256(reinterpret_cast<const __m256i*>(node.child));
+    const __m256i empty = _mm256_set1_epi32(int(wide::empty_child));
+    return within & ~unsigned(_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(child, empty))));
+}
+BOXWOOD_TARGET_AVX2 inline __m128 block_axis_distance(const TriangleBlock& b, int a, __m128 p) {
+    const __m128 v0 = _mm_load_ps(b.p[0][a]), v1 = _mm_load_ps(b.p[1][a]), v2 = _mm_load_ps(b.p[2][a]);
+    const __m128 lo = _mm_min_ps(v0, _mm_min_ps(v1, v2)), hi = _mm_max_ps(v0, _mm_max_ps(v1, v2));
+    return _mm_max_ps(_mm_max_ps(_mm_sub_ps(lo, p), _mm_sub_ps(p, hi)), _mm_setzero_ps());
+}
+BOXWOOD_TARGET_AVX2 inline void block_distances(const TriangleBlock& b, const Point& q, float* d4) {
+    const __m128 dx = block_axis_distance(b, 0, q.x4), dy = block_axis_distance(b, 1, q.y4),
+                 dz = block_axis_distance(b, 2, q.z4);
+    _mm_store_ps(d4, _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)), _mm_mul_ps(dz, dz)));
+}
+// Estimates of the four triangles' exact squared distances (the region logic of
+// primitive/point_triangle.hpp in double, four lanes at once, without its error-free refinements) and a
+// slack per lane bounding how far the exact test's answer can lie below the estimate; lanes whose estimate
+// cannot be trusted (thin triangles, where the exact test switches to its boundary form, or NaN) get 0, so
+// they are always tested. The exact test decides every result: the estimate only skips triangles that
+// provably cannot beat the current radius.
+//
+// Error: the estimate and the exact test evaluate the same expressions on the same doubles (the float
+// vertices and their differences are exact in double), differing only in rounding (fused or not, and the
+// exact test's recovered product errors), so they differ by a few ulps of the terms involved. The largest
+// terms are the dot products, |ab| |ap|, which divided by denom = |ab x ac|^2 give the barycentrics: with
+// L the longest edge, the closest point moves by at most about 2^-50 (|p| + |a| + L + L kappa), kappa =
+// |ap|^2 L^2 / denom; the slack is 2^-40 times that, a margin of 2^10.
+BOXWOOD_TARGET_AVX2 inline void block_estimates(const TriangleBlock& b, const Point& q, double* d2, double* slack) {
+    auto load = [&](int k, int a) BOXWOOD_TARGET_AVX2 { return _mm256_cvtps_pd(_mm_load_ps(b.p[k][a])); };
+    auto dot3 = [](const __m256d* x, const __m256d* y) BOXWOOD_TARGET_AVX2 {
+        return _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(x[0], y[0]), _mm256_mul_pd(x[1], y[1])), _mm256_mul_pd(x[2], y[2]));
+    };
+    const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0);
+    __m256d A[3], ab[3], ac[3], ap[3], bp[3], cp[3], bc[3];
+    for (int a = 0; a < 3; ++a) {
+        A[a] = load(0, a);
+        const __m256d B = load(1, a), C = load(2, a);
+        ab[a] = _mm256_sub_pd(B, A[a]);
+        ac[a] = _mm256_sub_pd(C, A[a]);
+        bc[a] = _mm256_sub_pd(C, B);
+        ap[a] = _mm256_sub_pd(q.d[a], A[a]);
+        bp[a] = _mm256_sub_pd(q.d[a], B);
+        cp[a] = _mm256_sub_pd(q.d[a], C);
+    }
+    const __m256d d1 = dot3(ab, ap), d2_ = dot3(ac, ap), d3 = dot3(ab, bp), d4 = dot3(ac, bp), d5 = dot3(ab, cp),
+                  d6 = dot3(ac, cp);
+    const __m256d vc = _mm256_sub_pd(_mm256_mul_pd(d1, d4), _mm256_mul_pd(d3, d2_));
+    const __m256d vb = _mm256_sub_pd(_mm256_mul_pd(d5, d2_), _mm256_mul_pd(d1, d6));
+    const __m256d va = _mm256_sub_pd(_mm256_mul_pd(d3, d6), _mm256_mul_pd(d5, d4));
+    auto le = [](__m256d x, __m256d y) BOXWOOD_TARGET_AVX2 { return _mm256_cmp_pd(x, y, _CMP_LE_OQ); };
+    auto gt = [](__m256d x, __m256d y) BOXWOOD_TARGET_AVX2 { return _mm256_cmp_pd(x, y, _CMP_GT_OQ); };
+    auto both = [](__m256d x, __m256d y) BOXWOOD_TARGET_AVX2 { return _mm256_and_pd(x, y); };
+    // Regions in the exact test's order of priority: A, B, AB, C, AC, BC, then the face.
+    const __m256d in_a = both(le(d1, zero), le(d2_, zero));
+    const __m256d in_b = both(le(zero, d3), le(d4, d3));
+    const __m256d ab_len = _mm256_sub_pd(d1, d3);
+    const __m256d in_ab = both(both(le(vc, zero), le(zero, d1)), both(le(d3, zero), gt(ab_len, zero)));
+    const __m256d in_c = both(le(zero, d6), le(d5, d6));
+    const __m256d ac_len = _mm256_sub_pd(d2_, d6);
+    const __m256d in_ac = both(both(le(vb, zero), le(zero, d2_)), both(le(d6, zero), gt(ac_len, zero)));
+    const __m256d e1 = _mm256_sub_pd(d4, d3), e2 = _mm256_sub_pd(d5, d6), bc_len = _mm256_add_pd(e1, e2);
+    const __m256d in_bc = both(both(le(va, zero), le(zero, e1)), both(le(zero, e2), gt(bc_len, zero)));
+    const __m256d denom = _mm256_add_pd(_mm256_add_pd(va, vb), vc);
+    __m256d u = _mm256_div_pd(vb, denom), v = _mm256_div_pd(vc, denom);
+    const __m256d s_bc = _mm256_div_pd(e1, bc_len);
+    u = _mm256_blendv_pd(u, _mm256_sub_pd(one, s_bc), in_bc);
+    v = _mm256_blendv_pd(v, s_bc, in_bc);
+    u = _mm256_blendv_pd(u, zero, in_ac);
+    v = _mm256_blendv_pd(v, _mm256_div_pd(d2_, ac_len), in_ac);
+    u = _mm256_blendv_pd(u, zero, in_c);
+    v = _mm256_blendv_pd(v, one, in_c);
+    u = _mm256_blendv_pd(u, _mm256_div_pd(d1, ab_len), in_ab);
+    v = _mm256_blendv_pd(v, zero, in_ab);
+    u = _mm256_blendv_pd(u, one, in_b);
+    v = _mm256_blendv_pd(v, zero, in_b);
+    u = _mm256_blendv_pd(u, zero, in_a);
+    v = _mm256_blendv_pd(v, zero, in_a);
+    __m256d diff[3];
+    for (int a = 0; a < 3; ++a)
+        diff[a] = _mm256_sub_pd(q.d[a], _mm256_add_pd(_mm256_add_pd(A[a], _mm256_mul_pd(ab[a], u)), _mm256_mul_pd(ac[a], v)));
+    __m256d est = dot3(diff, diff);
+    // Thin triangles in the face region (where the exact test may take its boundary form) and NaN: test.
+    const __m256d l2 = _mm256_max_pd(dot3(ab, ab), _mm256_max_pd(dot3(ac, ac), dot3(bc, bc)));
+    const __m256d not_face = _mm256_or_pd(_mm256_or_pd(_mm256_or_pd(in_a, in_b), _mm256_or_pd(in_ab, in_c)),
+                                          _mm256_or_pd(in_ac, in_bc));
+    const __m256d thick = gt(denom, _mm256_mul_pd(_mm256_set1_pd(0x1p-30), _mm256_mul_pd(l2, l2)));
+    const __m256d trusted = _mm256_and_pd(_mm256_or_pd(not_face, thick), _mm256_cmp_pd(est, est, _CMP_ORD_Q));
+    est = _mm256_blendv_pd(zero, est, trusted);
+    // The slack (see above); kappa only where denom > 0 (elsewhere the lane is tested anyway).
+    const __m256d abs_mask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7FFFFFFFFFFFFFFF));
+    auto amax = [&](const __m256d* x) BOXWOOD_TARGET_AVX2 {
+        return _mm256_max_pd(_mm256_and_pd(x[0], abs_mask), _mm256_max_pd(_mm256_and_pd(x[1], abs_mask), _mm256_and_pd(x[2], abs_mask)));
+    };
+    const __m256d L = _mm256_sqrt_pd(l2);
+    const __m256d kappa = _mm256_blendv_pd(zero, _mm256_div_pd(_mm256_mul_pd(dot3(ap, ap), l2), denom), thick);
+    const __m256d scale = _mm256_add_pd(_mm256_add_pd(q.magnitude, amax(A)), _mm256_mul_pd(L, _mm256_add_pd(one, kappa)));
+    _mm256_storeu_pd(d2, est);
+    _mm256_storeu_pd(slack, _mm256_mul_pd(_mm256_set1_pd(0x1p-40), scale));
+}
+#include "boxwood/traverse/nearest_wide_kernel.inl"
+#undef BOXWOOD_NEAREST_TARGET
+}  // namespace nearest_avx2
+#endif
+
+}  // namespace detail
+
+// Visits, nearest boxes first, the triangles of a wide mesh tree whose own boxes lie within sqrt(radius2)
+// of p: leaf(block, lane) for each, which may lower radius2. `isa` forces a kernel (tests, benchmarks).
+template <class Node, class Leaf>
+void traverse_nearest_wide(const Node* nodes, const TriangleBlock* blocks, const Vec3<float>& p, float& radius2,
+                           Leaf&& leaf, Isa isa = Isa::best) {
+    static_assert(std::is_same_v<Node, WideNode<8>>, "the nearest traversal reads WideNode<8>");
+    const float q[3] = {p.x, p.y, p.z};
+#if BOXWOOD_X86
+    if (resolve(isa) != Isa::scalar) return detail::nearest_avx2::nearest_wide(nodes, blocks, q, radius2, leaf);
+#endif
+    detail::nearest_scalar::nearest_wide(nodes, blocks, q, radius2, leaf);
+}
+
+}  // namespace boxwood
