@@ -199,13 +199,18 @@ bool partial_rebuild(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, const 
     };
     auto gain_of = [&](std::uint32_t i) { return growth[i] - (terms[i] - before[i]); };
     const double wanted = config.partial_min_share * total;
+    // Each selection looks at a bounded number of nodes: where growth is spread over the whole tree (an
+    // explosion) the budget runs out early and the search would otherwise walk every node, once per cap,
+    // for a partial rebuild that cannot qualify (seconds on a million triangles). The bound is far above
+    // what a qualifying selection needs (at most partial_max_subtrees picks, each at most a path deep).
+    const std::size_t max_pops = 4 * config.partial_max_subtrees * (max_tree_depth + 1);
     auto select = [&](std::size_t cap, std::size_t budget, std::vector<Candidate>& picked) {
         std::priority_queue<Candidate> queue;
         queue.push({gain_of(0), 0, 0});
         double covered = 0;
-        std::size_t used = 0;
+        std::size_t used = 0, pops = 0;
         picked.clear();
-        while (!queue.empty() && picked.size() < config.partial_max_subtrees && covered < wanted) {
+        while (!queue.empty() && picked.size() < config.partial_max_subtrees && covered < wanted && pops++ < max_pops) {
             const Candidate c = queue.top();
             queue.pop();
             const BinaryNode<T>& node = nodes[c.node];
