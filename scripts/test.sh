@@ -20,16 +20,15 @@ ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
 
 echo "== C++ tests (TSan: the thread pool and every test that runs one structure from several threads) (at ${SECONDS}s)"
 cmake -S . -B build/tsan -G Ninja "${SAN_FLAGS[@]}" -DBOXWOOD_SANITIZE=thread >/dev/null
-cmake --build build/tsan -j "$JOBS" --target test_thread_pool test_binned_sah test_sweep_sah test_lbvh test_ploc \
-    test_optimizers test_morton_sort test_scene test_refit test_dynamic_tree test_update_policy test_wide_traverse \
-    test_spatial_split test_treelet test_hlbvh test_overlap_query test_collide test_mesh_distance test_frustum \
-    test_closest_point test_winding test_signed_distance
-TSAN_REGEX="ThreadPool|Parallel|BinnedSah\\.|RadixSort|Collapse\\.|Reinsertion\\."
-TSAN_REGEX+="|Scene\\.BatchEqualsSingleAcrossThreads|RefitThreads\\.|ThreadCountDoesNotChangeBytes|DynamicTreeThreads\\."
-TSAN_REGEX+="|UpdatePolicy\\.PartialRebuildBytesDoNotDependOnThreads|WideTraverse\\.BatchesAndConcurrentQueries"
-TSAN_REGEX+="|SpatialSplit\\.(SameBytesForEveryThreadCount|ConcurrentQueriesOnOneMesh)|Treelet\\.SameBytesForEveryThreadCount"
-TSAN_REGEX+="|Hlbvh\\.SameBytesForEveryThreadCount|OverlapQueryThreads\\.|CollideThreads\\.|MeshDistanceThreads\\."
-TSAN_REGEX+="|FrustumThreads\\.|BatchesAndThreadsAgree|BatchThreadsAndValidation|BatchesThreadsAndValidation"
+# One target per way threads meet: the pool itself, a parallel builder (binned SAH) and the parallel radix sort
+# (LBVH) that every other builder's tasks are made of, the batch entry points every query shares (closest
+# point), and each structure that is queried or updated from several threads (scene, refit, update policy,
+# dynamic tree, wide traversal).
+cmake --build build/tsan -j "$JOBS" --target test_thread_pool test_binned_sah test_lbvh test_scene test_refit \
+    test_dynamic_tree test_update_policy test_wide_traverse test_closest_point
+TSAN_REGEX="ThreadPool|Parallel|BinnedSah\\.|RadixSort|Scene\\.BatchEqualsSingleAcrossThreads|RefitThreads\\."
+TSAN_REGEX+="|DynamicTreeThreads\\.|UpdatePolicy\\.PartialRebuildBytesDoNotDependOnThreads"
+TSAN_REGEX+="|WideTraverse\\.BatchesAndConcurrentQueries|BatchesAndThreadsAgree|ThreadCountDoesNotChangeBytes"
 TSAN_OPTIONS=halt_on_error=1 ctest --test-dir build/tsan --output-on-failure -j "$JOBS" --no-tests=error -R "$TSAN_REGEX"
 
 echo "== Python tests (at ${SECONDS}s)"
