@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from . import meshio, render, scene, workloads
+from . import animate, meshio, render, scene, workloads
 
 __all__ = ["main"]
 
@@ -64,6 +64,7 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", metavar="PATH", help="also write every number to this JSON file")
     bench.add_argument("--builders", action="store_true",
                        help="one row per builder (and optimizer): build time, SAH cost, overlap, Mrays/s")
+    animate.add_arguments(bench)  # --animate and its options (moving geometry, python/boxwood/animate.py)
     bench.set_defaults(run=_bench)
 
     draw = commands.add_parser("render", help="render a shaded picture through the BVH to a PNG file")
@@ -112,6 +113,8 @@ def _bvh_class():
 def _bench(args: argparse.Namespace) -> int:
     from tqdm import tqdm  # deferred: only the bench needs it
 
+    if args.animate:
+        return animate.run_cli(args)
     if args.builders:
         return _bench_builders(args)
     name, vertices, faces = _load(args.mesh)
