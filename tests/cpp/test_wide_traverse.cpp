@@ -239,6 +239,30 @@ TEST(WideTraverse, EmptyMeshMissesEverything) {
     });
 }
 
+// Non-finite origins and directions miss, in every layout and kernel, and never read past the tree (an
+// empty lane's infinite box is what keeps traversal out of it, and NaN slab distances would not).
+TEST(WideTraverse, NonFiniteRaysMissWithoutReadingOutOfBounds) {
+    const Trees trees(make_soup(2000, 1));
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    std::vector<Ray<float>> rays;
+    for (float bad : {nan, inf, -inf})
+        for (int axis = 0; axis < 3; ++axis) {
+            Ray<float> o{{0, 0, 0}, 0, {1, 1, 1}, inf}, d = o;
+            o.org[std::size_t(axis)] = bad;
+            d.dir[std::size_t(axis)] = bad;
+            rays.push_back(o);
+            rays.push_back(d);
+        }
+    rays.push_back(Ray<float>{{nan, nan, nan}, 0, {nan, nan, nan}, inf});
+    each_layout(trees, [&](const char* layout, const auto& bvh) {
+        for (Isa isa : isas())
+            for (const Ray<float>& r : rays) {
+                EXPECT_FALSE(intersect(bvh, r, nullptr, isa).found()) << layout;
+                EXPECT_FALSE(occluded(bvh, r, nullptr, isa)) << layout;
+            }
+    });
+}
+
 TEST(WideTraverse, RaysFromInsideClosedSpheresAlwaysHit) {
     const Trees trees(make_sphere(4, {0, 0, 0}, 10).triangles());
     std::mt19937 rng(5);

@@ -14,6 +14,7 @@
 //
 // Every kernel is one body (traverse/wide_kernel.inl) compiled per ISA with target attributes, so users
 // compile without -march and still get AVX-512 where the CPU has it; `Isa` forces one (tests, benchmarks).
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <limits>

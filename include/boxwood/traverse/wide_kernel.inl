@@ -46,6 +46,12 @@ BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blo
                                      Hit<float>& hit, TraversalCounters* counters) {
     using vf = typename L::vf;
     constexpr std::size_t N = Node::width;
+    // A ray with a non-finite origin or direction hits nothing (the binary path's slab test never accepts
+    // one). It must be turned away here: its NaN slab distances would let it into empty lanes, whose
+    // infinite boxes are otherwise what keeps traversal out of them.
+    if (!(std::isfinite(ray.org.x) && std::isfinite(ray.org.y) && std::isfinite(ray.org.z) &&
+          std::isfinite(ray.dir.x) && std::isfinite(ray.dir.y) && std::isfinite(ray.dir.z)))
+        return false;
     const WideRay r(ray);
     const WatertightRay<float> wr(ray);
     const BlockRay br(wr);
