@@ -76,7 +76,7 @@ def test_damaged_files_raise_value_error_naming_the_field(tmp_path):
         with pytest.raises(ValueError, match="checksum|invalid|truncated"):
             boxwood.BVH.from_bytes(bad)
     newer = bytearray(data)
-    newer[8:12] = struct.pack("<I", 2)
+    newer[8:12] = struct.pack("<I", 3)
     with pytest.raises(ValueError, match="version.*newer"):
         boxwood.BVH.from_bytes(newer)
     (tmp_path / "bad.bvh").write_bytes(bytes(data[:200]))
