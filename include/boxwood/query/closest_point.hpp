@@ -125,6 +125,37 @@ template <class T, class Skip>
     return slot;
 }
 
+// The closest point as the caller's primitive id (invalid_id when none lies within max_distance), skipping
+// primitives for which skip(prim) holds: over the 8-wide form of a float mesh where it is built (the same
+// exact test on the same triangles, so the same distance; between exact ties the prim may differ), else over
+// the binary tree.
+template <class T, class Skip>
+[[nodiscard]] std::uint32_t closest_prim(const MeshBvh<T>& mesh, const Vec3<T>& p, T max_distance,
+                                         PointTriangleResult<T>& best, Skip&& skip) {
+    if constexpr (std::is_same_v<T, float>) {
+        if (!mesh.wide.empty()) {
+            T radius2 = max_distance * max_distance;
+            std::uint32_t prim = invalid_id;
+            traverse_nearest_wide(mesh.wide.nodes.data(), mesh.wide.blocks.data(), p, radius2,
+                                  [&](const TriangleBlock& block, unsigned lane) {
+                                      if (skip(block.prim[lane])) return;
+                                      const PointTriangleResult<T> r = closest_point_on_triangle(p, block.triangle(lane));
+                                      // The first candidate may sit exactly at max_distance; later ones must
+                                      // be strictly nearer.
+                                      if (r.distance_squared < radius2 || (prim == invalid_id && r.distance_squared <= radius2)) {
+                                          radius2 = r.distance_squared;
+                                          best = r;
+                                          prim = block.prim[lane];
+                                      }
+                                  });
+            return prim;
+        }
+    }
+    const std::uint32_t slot =
+        closest_slot(mesh, p, max_distance, best, [&](std::uint32_t i) { return skip(mesh.bvh.prim_ids[i]); });
+    return slot == invalid_id ? invalid_id : mesh.bvh.prim_ids[slot];
+}
+
 template <class T>
 void check_max_distance(T max_distance) {
     if (!(max_distance >= T(0))) throw std::invalid_argument("max_distance must be >= 0 (inf for no limit)");
@@ -136,36 +167,11 @@ template <class T>
 [[nodiscard]] ClosestPoint<T> closest_point(const MeshBvh<T>& mesh, const Vec3<T>& p,
                                             T max_distance = std::numeric_limits<T>::infinity()) {
     detail::check_max_distance(max_distance);
-    ClosestPoint<T> out;
-    if constexpr (std::is_same_v<T, float>) {
-        // Float meshes: the 8-wide form where it is built (the same exact test on the same triangles, so the
-        // same distance; between exact ties the prim may differ).
-        if (!mesh.wide.empty()) {
-            T radius2 = max_distance * max_distance;
-            PointTriangleResult<T> best{};
-            traverse_nearest_wide(mesh.wide.nodes.data(), mesh.wide.blocks.data(), p, radius2,
-                                  [&](const TriangleBlock& block, unsigned lane) {
-                                      const PointTriangleResult<T> r = closest_point_on_triangle(p, block.triangle(lane));
-                                      if (r.distance_squared < radius2 || (out.prim == invalid_id && r.distance_squared <= radius2)) {
-                                          radius2 = r.distance_squared;
-                                          best = r;
-                                          out.prim = block.prim[lane];
-                                      }
-                                  });
-            if (out.prim == invalid_id) return out;
-            out.distance = std::sqrt(best.distance_squared);
-            out.point = best.point;
-            out.u = best.u;
-            out.v = best.v;
-            out.feature = best.feature;
-            return out;
-        }
-    }
     PointTriangleResult<T> r{};
-    const std::uint32_t slot = detail::closest_slot(mesh, p, max_distance, r, [](std::uint32_t) { return false; });
-    if (slot == invalid_id) return out;
+    ClosestPoint<T> out;
+    out.prim = detail::closest_prim(mesh, p, max_distance, r, [](std::uint32_t) { return false; });
+    if (out.prim == invalid_id) return out;
     out.distance = std::sqrt(r.distance_squared);
-    out.prim = mesh.bvh.prim_ids[slot];
     out.point = r.point;
     out.u = r.u;
     out.v = r.v;

@@ -159,17 +159,15 @@ template <class T>
 int pseudonormal_side(const MeshBvh<T>& mesh, const Pseudonormals<T>& pn, const Vec3<T>& p, T& distance) {
     const Vec3<T> zero{};
     PointTriangleResult<T> r{};
-    std::uint32_t slot = closest_slot(mesh, p, std::numeric_limits<T>::infinity(), r,
-                                      [](std::uint32_t) { return false; });
-    if (slot != invalid_id && pn.face[mesh.bvh.prim_ids[slot]] == zero)  // rare: search again without them
-        slot = closest_slot(mesh, p, std::numeric_limits<T>::infinity(), r,
-                            [&](std::uint32_t i) { return pn.face[mesh.bvh.prim_ids[i]] == zero; });
-    if (slot == invalid_id) {
+    std::uint32_t f = closest_prim(mesh, p, std::numeric_limits<T>::infinity(), r, [](std::uint32_t) { return false; });
+    if (f != invalid_id && pn.face[f] == zero)  // rare: search again without them
+        f = closest_prim(mesh, p, std::numeric_limits<T>::infinity(), r,
+                         [&](std::uint32_t prim) { return pn.face[prim] == zero; });
+    if (f == invalid_id) {
         distance = std::numeric_limits<T>::infinity();
         return 1;
     }
     distance = std::sqrt(r.distance_squared);
-    const std::uint32_t f = mesh.bvh.prim_ids[slot];
     Vec3<T> n;
     if (r.feature == feature_face) n = pn.face[f];
     else if (r.feature <= feature_vertex2) n = pn.vertex[pn.faces[f][r.feature - feature_vertex0]];
