@@ -397,6 +397,12 @@ def bench_points(name, path, closed, args, table, skipped):
     ref_in = np.asarray(bvh.contains(P))
     base_in = boxwood_rows("contains (winding)", lambda th: bvh.contains(P, threads=th),
                            f"{100 * ref_in.mean():.1f}% inside")
+    # The like-for-like sign of Open3D's occupancy (one ray, parity), checked against the winding number.
+    parity_in = np.asarray(bvh.contains(P, sign="parity", parity_rays=1))
+    parity_same = float(np.mean(parity_in == ref_in))
+    base_parity = boxwood_rows("contains (parity, 1 ray)",
+                               lambda th: bvh.contains(P, sign="parity", parity_rays=1, threads=th),
+                               f"same as winding on {100 * parity_same:.3f}%")
     for peer, queries in setups.items():
         if "inside" in queries:
             mode, fn = queries["inside"]
@@ -407,6 +413,9 @@ def bench_points(name, path, closed, args, table, skipped):
                 return same >= AGREE_FRACTION, text if same >= AGREE_FRACTION else f"disagrees ({text})"
 
             peer_rows("contains", "open3d (occupancy)", mode, fn, check_inside, base_in, len(P))
+            if parity_same >= AGREE_FRACTION:
+                peer_rows("contains (vs boxwood parity)", "open3d (occupancy)", mode, fn, check_inside, base_parity,
+                          len(P))
 
 
 def bench_pairs(name, path, args, table, skipped):
