@@ -11,6 +11,7 @@
 #include <limits>
 #include <span>
 #include <stdexcept>
+#include <type_traits>
 #include <vector>
 
 #include "boxwood/query/closest_point.hpp"
@@ -42,24 +43,36 @@ std::size_t nearest(const MeshBvh<T>& mesh, const Vec3<T>& p, std::span<Neighbor
     const auto held = [&](std::uint32_t id) {
         return std::any_of(out.begin(), out.begin() + std::ptrdiff_t(count), [&](const Neighbor<T>& x) { return x.prim == id; });
     };
-    if (k != 0) {
+    // A candidate triangle with the caller's id: enters the heap when it is among the k nearest so far.
+    auto consider = [&](const Triangle<T>& tri, std::uint32_t id) {
+        const T d2 = closest_point_on_triangle(p, tri).distance_squared;
+        if (count < k) {
+            if (!(d2 <= limit2) || held(id)) return;
+            out[count++] = {d2, id};
+            std::push_heap(out.begin(), out.begin() + std::ptrdiff_t(count), less);
+            if (count == k) radius2 = out[0].distance;
+        } else if (d2 < out[0].distance && !held(id)) {
+            std::pop_heap(out.begin(), out.end(), less);
+            out[k - 1] = {d2, id};
+            std::push_heap(out.begin(), out.end(), less);
+            radius2 = out[0].distance;
+        }
+    };
+    bool done = k == 0;
+    if constexpr (std::is_same_v<T, float>) {
+        // Float meshes: the 8-wide form where it is built (query/closest_point.hpp); its filters skip only
+        // triangles farther than radius2, which no candidate beyond the heap's top can enter.
+        if (!done && !mesh.wide.empty()) {
+            traverse_nearest_wide(mesh.wide.nodes.data(), mesh.wide.blocks.data(), p, radius2,
+                                  [&](const TriangleBlock& block, unsigned lane) { consider(block.triangle(lane), block.prim[lane]); });
+            done = true;
+        }
+    }
+    if (!done) {
         const Triangle<T>* tris = mesh.triangles.data();
         const std::uint32_t* ids = mesh.bvh.prim_ids.data();
         traverse_nearest(mesh.bvh, p, radius2, [&](std::uint32_t begin, std::uint32_t end) {
-            for (std::uint32_t i = begin; i < end; ++i) {
-                const T d2 = closest_point_on_triangle(p, tris[i]).distance_squared;
-                if (count < k) {
-                    if (!(d2 <= limit2) || held(ids[i])) continue;
-                    out[count++] = {d2, ids[i]};
-                    std::push_heap(out.begin(), out.begin() + std::ptrdiff_t(count), less);
-                    if (count == k) radius2 = out[0].distance;
-                } else if (d2 < out[0].distance && !held(ids[i])) {
-                    std::pop_heap(out.begin(), out.end(), less);
-                    out[k - 1] = {d2, ids[i]};
-                    std::push_heap(out.begin(), out.end(), less);
-                    radius2 = out[0].distance;
-                }
-            }
+            for (std::uint32_t i = begin; i < end; ++i) consider(tris[i], ids[i]);
         });
     }
     std::sort_heap(out.begin(), out.begin() + std::ptrdiff_t(count), less);
