@@ -95,9 +95,32 @@ def build_bench(build_dir: Path) -> Path:
     return build_dir / "embree_bench"
 
 
+def python_rates(vertices, faces, rays, repeats: int, threads: dict) -> dict:
+    """Mrays/s of closest hit through the Python API on the same rays (median of `repeats` after a warm-up):
+    {workload: {"1" | "all": Mrays/s}}, for the Python overhead against the C++ figures of the same run."""
+    import time
+
+    import boxwood
+
+    bvh = boxwood.BVH(vertices, faces)
+    out = {}
+    for name, origins, directions in rays:
+        out[name] = {}
+        for key, count in threads.items():
+            bvh.intersect(origins, directions, threads=int(count))
+            times = []
+            for _ in range(repeats):
+                start = time.perf_counter()
+                bvh.intersect(origins, directions, threads=int(count))
+                times.append(time.perf_counter() - start)
+            out[name][key] = len(origins) / sorted(times)[len(times) // 2] / 1e6
+    return out
+
+
 def run_arrays(program: Path, name: str, vertices, faces, repeats: int, width: int, height: int,
-               threads: int | None = None, builders: bool = True) -> tuple[dict, int]:
-    """Runs embree_bench on one mesh given as arrays: (its JSON report, its exit status: 0 ok, 1 checks failed)."""
+               threads: int | None = None, builders: bool = True, python: bool = False) -> tuple[dict, int]:
+    """Runs embree_bench on one mesh given as arrays: (its JSON report, its exit status: 0 ok, 1 checks failed);
+    with `python`, also the same rays through the Python API (report["python"])."""
     rays = make_workloads(vertices, faces, width, height)
     with tempfile.TemporaryDirectory(prefix="embree-bench-") as tmp:
         path = Path(tmp) / "input.bin"
@@ -112,14 +135,16 @@ def run_arrays(program: Path, name: str, vertices, faces, repeats: int, width: i
         raise RuntimeError(f"embree_bench failed on {name} (exit {done.returncode})")
     report = json.loads(done.stdout)
     report["camera"] = {"width": width, "height": height}
+    if python:
+        report["python"] = python_rates(vertices, faces, rays, repeats, report["threads"])
     return report, done.returncode
 
 
 def run_mesh(program: Path, spec: str, repeats: int, width: int, height: int, threads: int | None = None,
-             builders: bool = True) -> tuple[dict, int]:
+             builders: bool = True, python: bool = False) -> tuple[dict, int]:
     """run_arrays on a shared mesh's name or a mesh file's path."""
     name, vertices, faces = load_mesh(spec)
-    return run_arrays(program, name, vertices, faces, repeats, width, height, threads, builders)
+    return run_arrays(program, name, vertices, faces, repeats, width, height, threads, builders, python)
 
 
 def _f(x, digits: int = 2) -> str:
@@ -142,6 +167,18 @@ def tables(reports: list[dict]) -> str:
                              f"| {_f(c['ratio'])} | {_f(c['embree16'])} | {_f(c['ratio16'])} | {_f(a['boxwood'])} "
                              f"| {_f(a['embree'])} | {_f(a['ratio'])} | {g['ties']:.0f} "
                              f"| {g['disagree_rate']:.1e} |")
+    if any("python" in r for r in reports):
+        lines += ["", "### Python call overhead (closest hit, the same rays: `bvh.intersect` against the C++ "
+                  "`intersect_batch` of the same run)", "",
+                  "| mesh | workload | rays | threads | C++ Mrays/s | Python Mrays/s | Python / C++ |",
+                  "|---|---|---:|---:|---:|---:|---:|"]
+        for r in reports:
+            for w in r["workloads"]:
+                for threads in ("1", "all"):
+                    cpp, py = w["closest"][threads]["boxwood"], r.get("python", {}).get(w["name"], {}).get(threads)
+                    rel = py / cpp if (py and cpp) else None
+                    lines.append(f"| {r['mesh']} | {w['name']} | {w['rays']:.0f} | {r['threads'][threads]:.0f} "
+                                 f"| {_f(cpp)} | {_f(py)} | {_f(rel)} |")
     lines += ["", "### Build ms (from vertex and index arrays; boxwood default recipe vs Embree MEDIUM)", "",
               "| mesh | tris | threads | boxwood | Embree | ratio |", "|---|---:|---:|---:|---:|---:|"]
     for r in reports:
@@ -186,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--build-dir", type=Path, default=DEFAULT_BUILD_DIR,
                         help=f"where bench/embree is built (default {DEFAULT_BUILD_DIR}, or $BOXWOOD_EMBREE_BUILD)")
     parser.add_argument("--json", type=Path, help="write every report to this file")
+    parser.add_argument("--python", action="store_true",
+                        help="also trace the same rays through the Python API (the call overhead table)")
     args = parser.parse_args(argv)
 
     if args.meshes:
@@ -197,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
     for spec in meshes:
         print(f"embree_compare: {spec}", file=sys.stderr)
         report, code = run_mesh(program, spec, args.repeats, args.width, args.height, args.threads,
-                                not args.no_builders)
+                                not args.no_builders, args.python)
         reports.append(report)
         status = max(status, code)
         if code:
