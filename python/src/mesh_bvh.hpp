@@ -32,6 +32,9 @@ struct MeshState {
     MeshBvh<T> mesh;
     std::size_t face_count = 0;  // the caller's triangles; mesh.triangles has one per reference (spatial splits)
     TreeMetrics metrics;
+    // Set when update() rebuilt the whole tree: the builder (and optimizer) of that rebuild, which stats()
+    // reports instead of the recipe's.
+    std::optional<BuildRecipe<T>> rebuilt_with;
 
     // Whether some triangle is listed more than once (a spatial split build).
     [[nodiscard]] bool has_duplicates() const { return mesh.triangles.size() != face_count; }
@@ -166,6 +169,7 @@ public:
             auto state = std::make_shared<MeshState<T>>();
             state->mesh = old->mesh;
             state->face_count = nf;
+            state->rebuilt_with = old->rebuilt_with;
             if (repair) {
                 typename UpdatePolicy<T>::Config config = policy_->config();
                 config.refit_threshold = refit_threshold;
@@ -175,6 +179,7 @@ public:
                 // New thresholds: the tree as it is now becomes the reference that growth is measured against.
                 if (!same_policy(policy_->config(), config)) policy_.emplace(old->mesh, config);
                 report = update<T>(state->mesh, tris, *policy_, p);
+                if (report.action == UpdateAction::full_rebuild) state->rebuilt_with = config.rebuild;
             } else {
                 refit<T>(state->mesh, tris, p);
             }
@@ -262,8 +267,9 @@ public:
             if (!state->epo) state->epo = end_point_overlap<T>(mesh.bvh, mesh.triangles, sah(), pool_lease().get());
         }
         nb::dict d;
-        d["builder"] = std::string(name(recipe_.builder));
-        d["optimizer"] = std::string(name(recipe_.optimizer));
+        const BuildRecipe<T>& built = state->rebuilt_with ? *state->rebuilt_with : recipe_;
+        d["builder"] = std::string(name(built.builder));
+        d["optimizer"] = std::string(name(built.optimizer));
         {
             std::lock_guard lock(state->epo_mutex);
             if (state->epo) d["epo"] = *state->epo;

@@ -45,10 +45,15 @@ def test_update_picks_refit_partial_or_rebuild():
     bvh = boxwood.BVH(V, F)
     r = bvh.update(V * 1.001)
     assert r["action"] == "refit" and r["cost_after"] == r["cost_after_refit"]
+    assert bvh.stats()["builder"] == "binned_sah"
     rng = np.random.default_rng(1)
     scrambled = rng.permutation(V)  # every triangle stretched across the sphere: the tree is useless
     r = bvh.update(scrambled)
     assert r["action"] == "rebuild" and r["cost_after"] < r["cost_after_refit"]
+    # stats() names the builder of the tree as it is now: the policy's fast rebuild, through later refits too.
+    assert bvh.stats()["builder"] == "lbvh"
+    bvh.refit(scrambled)
+    assert bvh.stats()["builder"] == "lbvh"
     assert set(r) >= {"cost_before", "refit_ms", "measure_ms", "rebuild_ms", "rebuilt_subtrees", "rebuilt_primitives"}
     fresh = boxwood.BVH(scrambled, F)
     o, d = rng.uniform(-2, 2, (500, 3)), rng.normal(size=(500, 3))
