@@ -101,21 +101,28 @@ template <class T, class VertexAt, class FaceAt>
 
 // Checks rays before a batch query: finite origin, finite non-zero direction, tmin and tmax not NaN.
 // "Non-zero" is per component, not |dir|^2 != 0: a tiny direction such as (1e-30, 0, 0) squares to 0 in
-// float yet works in every kernel.
-template <class T>
-void check_rays(std::span<const Ray<T>> rays, ThreadPool* pool = nullptr) {
+// float yet works in every kernel. Rays are read by index (ray_at(i) -> Ray<T>), so a caller that reads them
+// in place from its own arrays checks them without gathering them first.
+template <class T, class GetRay>
+void check_rays(std::size_t count, GetRay&& ray_at, ThreadPool* pool = nullptr) {
     auto is_zero = [](const Vec3<T>& d) { return d.x == T(0) && d.y == T(0) && d.z == T(0); };
-    const std::size_t bad = detail::first_bad(rays.size(), [&](std::size_t i) {
-        const Ray<T>& r = rays[i];
+    const std::size_t bad = detail::first_bad(count, [&](std::size_t i) {
+        const Ray<T> r = ray_at(i);
         return !is_finite(r.org) || !is_finite(r.dir) || is_zero(r.dir) || std::isnan(r.tmin) || std::isnan(r.tmax);
     }, pool);
     if (bad == InputError::npos) return;
-    const Ray<T>& r = rays[bad];
+    const Ray<T> r = ray_at(bad);
     std::string why = !is_finite(r.org)              ? "origin is not finite"
                       : !is_finite(r.dir)            ? "direction is not finite"
                       : is_zero(r.dir)               ? "direction has zero length"
                                                      : "tmin or tmax is NaN";
     throw InputError("rays", bad, "ray " + std::to_string(bad) + ": " + why);
+}
+
+// The same for a span of rays.
+template <class T>
+void check_rays(std::span<const Ray<T>> rays, ThreadPool* pool = nullptr) {
+    check_rays<T>(rays.size(), [&](std::size_t i) { return rays[i]; }, pool);
 }
 
 }  // namespace boxwood

@@ -206,7 +206,7 @@ public:
                    nb::object counters, nb::object points, nb::object normals) {
         const BatchOptions options{resolve_threads(threads)};
         const std::shared_ptr<ThreadPool> lease = pool_lease();
-        const std::vector<Ray<T>> rays = gather_rays(origins, directions, tmin, tmax, *lease, options.threads);
+        const RayViews rays = ray_views(origins, directions, tmin, tmax);
         const std::size_t n = rays.size();
         if (t.shape(0) != n || prim.shape(0) != n || u.shape(0) != n || v.shape(0) != n)
             throw nb::value_error("output arrays must match the ray count");
@@ -216,19 +216,24 @@ public:
         const std::shared_ptr<MeshState<T>> state = snapshot();
         const MeshBvh<T>& mesh = state->mesh;
         nb::gil_scoped_release release;
+        check_rays<T>(n, rays, lease.get());
         const std::uint32_t* slot = nrm ? state->leaf_slots().data() : nullptr;
-        std::vector<Hit<T>> hits(n);
-        intersect_batch<T>(mesh, rays, hits, lease.get(), options, c);  // the 8-wide SIMD path for float
         constexpr T nan = std::numeric_limits<T>::quiet_NaN();
-        parallel_for(lease.get(), 0, n, 1 << 14, [&](std::size_t b, std::size_t e) {
+        // Rays are read from the caller's arrays, traced (the 8-wide SIMD path for float) and written out in
+        // one pass, with no gathered copy of the rays or the hits (for cheap rays, such as camera rays that
+        // mostly miss, those copies cost as much as the tracing).
+        parallel_for(lease.get(), 0, n, options.chunk, [&](std::size_t b, std::size_t e) {
             for (std::size_t i = b; i < e; ++i) {
-                const Hit<T>& h = hits[i];
+                const Ray<T> ray = rays(i);
+                TraversalCounters* ci = c.empty() ? nullptr : &c[i];
+                if (ci) *ci = {};
+                const Hit<T> h = boxwood::intersect(mesh, ray, ci);
                 t.data()[i] = h.t;
                 prim.data()[i] = h.found() ? std::int32_t(h.prim) : -1;
                 u.data()[i] = h.u;
                 v.data()[i] = h.v;
                 if (pts) {
-                    const Vec3<T> p = h.found() ? rays[i].org + rays[i].dir * h.t : Vec3<T>{nan};
+                    const Vec3<T> p = h.found() ? ray.org + ray.dir * h.t : Vec3<T>{nan};
                     pts[3 * i] = p.x, pts[3 * i + 1] = p.y, pts[3 * i + 2] = p.z;
                 }
                 if (nrm) {
@@ -248,13 +253,21 @@ public:
                   Out1D<bool> out, nb::handle threads, nb::object counters) {
         const BatchOptions options{resolve_threads(threads)};
         const std::shared_ptr<ThreadPool> lease = pool_lease();
-        const std::vector<Ray<T>> rays = gather_rays(origins, directions, tmin, tmax, *lease, options.threads);
+        const RayViews rays = ray_views(origins, directions, tmin, tmax);
         const std::size_t n = rays.size();
         if (out.shape(0) != n) throw nb::value_error("output array must match the ray count");
         const std::span<TraversalCounters> c = counter_span(counters, n);
         const std::shared_ptr<MeshState<T>> state = snapshot();
+        const MeshBvh<T>& mesh = state->mesh;
         nb::gil_scoped_release release;
-        occluded_batch<T>(state->mesh, rays, {out.data(), n}, lease.get(), options, c);
+        check_rays<T>(n, rays, lease.get());
+        parallel_for(lease.get(), 0, n, options.chunk, [&](std::size_t b, std::size_t e) {
+            for (std::size_t i = b; i < e; ++i) {
+                TraversalCounters* ci = c.empty() ? nullptr : &c[i];
+                if (ci) *ci = {};
+                out.data()[i] = boxwood::occluded(mesh, rays(i), ci);
+            }
+        }, options.threads);
     }
 
     nb::dict stats(bool overlap) {
@@ -386,18 +399,34 @@ public:
     }
 
     // Rays from arrays (checked: the first bad ray is named).
-    static std::vector<Ray<T>> gather_rays(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
-                                           const AnyArray& tmax, ThreadPool& pool, std::size_t threads) {
+    // The caller's ray arrays read in place, ray by ray, rounded to T (shapes and dtypes checked here; values
+    // by check_rays).
+    struct RayViews {
+        Strided2D<T> o, d;
+        Strided1D<T> lo, hi;
+        std::size_t n;
+        [[nodiscard]] std::size_t size() const { return n; }
+        Ray<T> operator()(std::size_t i) const {
+            return {{o(i, 0), o(i, 1), o(i, 2)}, lo(i), {d(i, 0), d(i, 1), d(i, 2)}, hi(i)};
+        }
+    };
+    static RayViews ray_views(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
+                              const AnyArray& tmax) {
         const auto o = view_n3<T>(origins, "origins", true);
         const auto d = view_n3<T>(directions, "directions", true);
         const std::size_t n = origins.shape(0);
         if (directions.shape(0) != n) throw nb::value_error("origins and directions must have the same length");
-        const Strided1D<T> lo = view_n<T>(tmin, "tmin", n), hi = view_n<T>(tmax, "tmax", n);
-        std::vector<Ray<T>> rays(n);
+        return {o, d, view_n<T>(tmin, "tmin", n), view_n<T>(tmax, "tmax", n), n};
+    }
+
+    // The rays gathered into one array and checked, for the queries that take a span of rays.
+    static std::vector<Ray<T>> gather_rays(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
+                                           const AnyArray& tmax, ThreadPool& pool, std::size_t threads) {
+        const RayViews views = ray_views(origins, directions, tmin, tmax);
+        std::vector<Ray<T>> rays(views.size());
         nb::gil_scoped_release release;
-        parallel_for(&pool, 0, n, 1 << 14, [&](std::size_t b, std::size_t e) {
-            for (std::size_t i = b; i < e; ++i)
-                rays[i] = {{o(i, 0), o(i, 1), o(i, 2)}, lo(i), {d(i, 0), d(i, 1), d(i, 2)}, hi(i)};
+        parallel_for(&pool, 0, rays.size(), 1 << 14, [&](std::size_t b, std::size_t e) {
+            for (std::size_t i = b; i < e; ++i) rays[i] = views(i);
         }, threads);
         check_rays<T>(rays, &pool);
         return rays;
