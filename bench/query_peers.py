@@ -457,45 +457,36 @@ def bench_pairs(name, path, args, table, skipped):
             return result
 
         where = f"{shift:g}"
-        pairs = boxwood.collide(bvh, bvh, transform=transform)
-        mine = set(map(tuple, pairs.tolist()))
-        times = {}
-        for threads in thread_counts:
-            boxwood.collide(bvh, bvh, transform=transform, threads=threads)
-            times[threads] = median_time(lambda: boxwood.collide(bvh, bvh, transform=transform, threads=threads),
-                                         args.repeats)
-            table.add(name, tris, where, "collide", "**boxwood**", threads, f"{len(mine):,} pairs", "-",
-                      f"{times[threads] * 1e3:.3f}", "1")
+
+        def rows(query, ours, theirs_fn, result, ok, text):
+            """boxwood's rows (ours(threads) timed on each thread count, `result` shown), then fcl's when it agrees."""
+            times = {}
+            for threads in thread_counts:
+                ours(threads)  # warm-up
+                times[threads] = median_time(lambda: ours(threads), args.repeats)
+                table.add(name, tris, where, query, "**boxwood**", threads, result, "-", f"{times[threads] * 1e3:.3f}",
+                          "1")
+            theirs_result, theirs_value = theirs_fn
+            if ok:
+                seconds = median_time(theirs_value, args.repeats)
+                table.add(name, tris, where, query, "python-fcl", 1, theirs_result, text, f"{seconds * 1e3:.3f}",
+                          f"{seconds / times[1]:.1f}")
+            else:
+                table.add(name, tris, where, query, "python-fcl", 1, theirs_result, f"disagrees ({text})", "-", "-")
+
+        mine = set(map(tuple, boxwood.collide(bvh, bvh, transform=transform).tolist()))
         theirs = set((c.b1, c.b2) for c in fcl_collide().contacts)
         differ = len(mine ^ theirs)
-        ok = differ <= 1e-3 * max(1, len(mine | theirs))
-        text = "same pairs" if differ == 0 else f"{differ} of {len(mine | theirs)} pairs differ"
-        if ok:
-            seconds = median_time(fcl_collide, args.repeats)
-            table.add(name, tris, where, "collide", "python-fcl", 1, f"{len(theirs):,} pairs", text,
-                      f"{seconds * 1e3:.3f}", f"{seconds / times[1]:.1f}")
-        else:
-            table.add(name, tris, where, "collide", "python-fcl", 1, f"{len(theirs):,} pairs", f"disagrees ({text})",
-                      "-", "-")
+        rows("collide", lambda th: boxwood.collide(bvh, bvh, transform=transform, threads=th),
+             (f"{len(theirs):,} pairs", fcl_collide), f"{len(mine):,} pairs",
+             differ <= 1e-3 * max(1, len(mine | theirs)),
+             "same pairs" if differ == 0 else f"{differ} of {len(mine | theirs)} pairs differ")
 
         mine_d = boxwood.distance(bvh, bvh, transform=transform).distance
-        for threads in thread_counts:
-            boxwood.distance(bvh, bvh, transform=transform, threads=threads)
-            times[threads] = median_time(lambda: boxwood.distance(bvh, bvh, transform=transform, threads=threads),
-                                         args.repeats)
-            table.add(name, tris, where, "distance", "**boxwood**", threads, f"{mine_d:.6g}", "-",
-                      f"{times[threads] * 1e3:.3f}", "1")
         theirs_d = fcl_distance().min_distance
-        ok = abs(theirs_d - mine_d) <= tol
-        text = f"diff {abs(theirs_d - mine_d) / diagonal:.1e} of diagonal"
-        if ok:
-            seconds = median_time(fcl_distance, args.repeats)
-            table.add(name, tris, where, "distance", "python-fcl", 1, f"{theirs_d:.6g}", text,
-                      f"{seconds * 1e3:.3f}", f"{seconds / times[1]:.1f}")
-        else:
-            table.add(name, tris, where, "distance", "python-fcl", 1, f"{theirs_d:.6g}", f"disagrees ({text})",
-                      "-", "-")
-
+        rows("distance", lambda th: boxwood.distance(bvh, bvh, transform=transform, threads=th),
+             (f"{theirs_d:.6g}", fcl_distance), f"{mine_d:.6g}", abs(theirs_d - mine_d) <= tol,
+             f"diff {abs(theirs_d - mine_d) / diagonal:.1e} of diagonal")
 
 def cpu_line() -> str:
     try:
