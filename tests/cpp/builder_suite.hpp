@@ -16,6 +16,7 @@
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/metrics.hpp"
 #include "boxwood/traverse/ray_single.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "oracle.hpp"
 #include "scenes.hpp"
 #include "tree_check.hpp"

@@ -16,6 +16,7 @@
 #include "boxwood/build/binned_sah.hpp"
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/metrics.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "scenes.hpp"
 #include "tree_check.hpp"
 

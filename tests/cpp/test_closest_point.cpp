@@ -14,6 +14,7 @@
 
 #include "boxwood/query/closest_point.hpp"
 #include "boxwood/query/nearest.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "convert.hpp"
 #include "point_oracle.hpp"
 #include "scenes.hpp"

@@ -14,6 +14,7 @@
 #include "boxwood/math/transform.hpp"
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/query/collide.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "convert.hpp"
 #include "scenes.hpp"
 

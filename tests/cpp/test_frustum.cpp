@@ -12,6 +12,7 @@
 
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/query/frustum.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "convert.hpp"
 #include "scenes.hpp"
 

@@ -12,6 +12,7 @@
 
 #include "boxwood/input.hpp"
 #include "boxwood/mesh_bvh.hpp"
+#include "boxwood/extern_templates.hpp"
 
 namespace {
 

@@ -10,6 +10,7 @@
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/update/policy.hpp"
 #include "boxwood/update/refit.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "oracle.hpp"
 #include "scenes.hpp"
 

@@ -6,6 +6,7 @@
 
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/overlap.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "scenes.hpp"
 
 namespace {

@@ -13,6 +13,7 @@
 
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/query/overlap.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "convert.hpp"
 #include "scenes.hpp"
 

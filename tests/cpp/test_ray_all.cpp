@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "boxwood/query/ray_all.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "convert.hpp"
 #include "oracle.hpp"
 #include "scenes.hpp"

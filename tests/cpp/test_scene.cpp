@@ -1,6 +1,7 @@
 // Two-level scenes: instances of shared meshes under a TLAS, checked against brute force over every
 // instance's triangles (in object space with the library's own test, and in world space in double).
 #include "boxwood/scene.hpp"
+#include "boxwood/extern_templates.hpp"
 
 #include <gtest/gtest.h>
 

@@ -16,6 +16,7 @@
 
 #include "boxwood/io/serialize.hpp"
 #include "boxwood/traverse/batch.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "oracle.hpp"
 #include "scenes.hpp"
 #include "tree_check.hpp"

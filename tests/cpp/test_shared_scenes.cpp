@@ -18,6 +18,7 @@
 #include "boxwood/metrics.hpp"
 #include "boxwood/traverse/batch.hpp"
 #include "boxwood/traverse/ray_single.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "oracle.hpp"
 #include "scenes.hpp"
 #include "tree_check.hpp"

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "boxwood/query/signed_distance.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "convert.hpp"
 #include "point_oracle.hpp"
 #include "scenes.hpp"

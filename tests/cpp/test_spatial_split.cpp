@@ -16,6 +16,7 @@
 #include "boxwood/build/spatial_split.hpp"
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/metrics.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "builder_suite.hpp"
 
 namespace {

@@ -11,6 +11,7 @@
 
 #include "boxwood/primitive/triangle_box.hpp"
 #include "boxwood/query/frustum.hpp"  // detail::clip_triangle, the reference
+#include "boxwood/extern_templates.hpp"
 #include "exact.hpp"
 
 namespace {

@@ -11,6 +11,7 @@
 #include "boxwood/metrics.hpp"
 #include "boxwood/traverse/ray_single.hpp"
 #include "boxwood/update/policy.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "oracle.hpp"
 #include "scenes.hpp"
 #include "tree_check.hpp"

@@ -13,6 +13,7 @@
 #include "boxwood/build/wide_collapse.hpp"
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/wide_mesh_bvh.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "scenes.hpp"
 #include "tree_check.hpp"
 

@@ -15,6 +15,7 @@
 #include "boxwood/traverse/batch.hpp"
 #include "boxwood/traverse/ray_single.hpp"
 #include "boxwood/wide_mesh_bvh.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "oracle.hpp"
 #include "scenes.hpp"
 

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "boxwood/query/winding.hpp"
+#include "boxwood/extern_templates.hpp"
 #include "convert.hpp"
 #include "point_oracle.hpp"
 #include "scenes.hpp"
