@@ -3,6 +3,7 @@
 // binary mesh BVH by the greedy collapse, with single-ray and batch queries that mirror traverse/batch.hpp.
 // Float only: double-precision meshes keep the binary path. A float MeshBvh (mesh_bvh.hpp) carries one of
 // these (WideNode<8>) and its ray queries use it.
+#include <atomic>
 #include <cstddef>
 #include <cstdint>
 #include <span>
@@ -15,6 +16,7 @@
 #include "boxwood/node/wide.hpp"
 #include "boxwood/parallel/thread_pool.hpp"
 #include "boxwood/primitive/triangle_block.hpp"
+#include "boxwood/simd/cpu.hpp"
 #include "boxwood/traverse/batch.hpp"
 #include "boxwood/traverse/wide.hpp"
 
@@ -90,23 +92,62 @@ template <class Node = WideNode<8>>
 }
 
 // Refit: the same tree over moved triangles (caller order: tris[id] is triangle id). Every block's lanes are
-// reloaded from `tris` by the ids they hold and every child box is recomputed, children before parents (a
-// reverse pre-order walk, whatever order the nodes are stored in). Uncompressed nodes only: a compressed
-// tree is re-encoded from an uncompressed one.
+// reloaded from `tris` by the ids they hold and every child box is recomputed. Two passes: the leaf slots of
+// all nodes in parallel (each leaf's blocks are filled and its box taken from the same triangles, so every
+// block is touched once), then the inner slots children before parents: a sweep from the last node to the
+// first where every child follows its parent (the collapse's order), a reverse pre-order walk otherwise.
+// Uncompressed nodes only: a compressed tree is re-encoded from an uncompressed one.
 template <std::size_t N>
 void refit_wide(WideMeshBvh<WideNode<N>>& bvh, std::span<const Triangle<float>> tris, ThreadPool* pool = nullptr) {
     if (bvh.empty()) return;
-    parallel_for(pool, 0, bvh.blocks.size(), 1 << 12, [&](std::size_t b, std::size_t e) {
+    WideNode<N>* nodes = bvh.nodes.data();
+    TriangleBlock* blocks = bvh.blocks.data();
+    const std::size_t block_count = bvh.blocks.size();
+    constexpr std::size_t refit_prefetch_blocks = 8;
+    std::atomic<bool> ordered{true};
+    parallel_for(pool, 0, bvh.nodes.size(), 1 << 8, [&](std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i) {
-            TriangleBlock& block = bvh.blocks[i];
-            const std::uint32_t first = block.prim[0];
-            for (std::size_t l = 0; l < TriangleBlock::lanes; ++l) {
-                const std::uint32_t id = block.prim[l];
-                if (id != invalid_id) block.set(l, tris[id], id);
-                else block.set(l, {tris[first].p0, tris[first].p0, tris[first].p0}, invalid_id);  // padding point
+            WideNode<N>& node = nodes[i];
+            for (std::size_t l = 0; l < N; ++l) {
+                const std::uint32_t w = node.child[l];
+                if (w == wide::empty_child) continue;
+                if (!wide::is_leaf(w)) {
+                    if (w <= i) ordered.store(false, std::memory_order_relaxed);
+                    continue;
+                }
+                Aabb<float> box;
+                for (std::uint32_t k = wide::leaf_first(w), end = k + wide::leaf_count(w); k < end; ++k) {
+                    // The triangles are read in the caller's order, scattered: fetching a few blocks ahead
+                    // halves the pass on the 0.9M-triangle dragon.
+                    if (k + refit_prefetch_blocks < block_count)
+                        for (std::uint32_t id : blocks[k + refit_prefetch_blocks].prim)
+                            if (id != invalid_id) detail::prefetch(&tris[id], sizeof(Triangle<float>));
+                    TriangleBlock& block = blocks[k];
+                    const std::uint32_t first = block.prim[0];
+                    for (std::size_t lane = 0; lane < TriangleBlock::lanes; ++lane) {
+                        const std::uint32_t id = block.prim[lane];
+                        if (id != invalid_id) {
+                            block.set(lane, tris[id], id);
+                            box.extend(tris[id].bounds());
+                        } else {
+                            block.set(lane, {tris[first].p0, tris[first].p0, tris[first].p0}, invalid_id);  // padding point
+                        }
+                    }
+                }
+                node.set_box(l, box);
             }
         }
     });
+    auto inner_slots = [nodes](std::uint32_t n) {
+        for (std::size_t l = 0; l < N; ++l) {
+            const std::uint32_t w = nodes[n].child[l];
+            if (w != wide::empty_child && !wide::is_leaf(w)) nodes[n].set_box(l, nodes[w].union_box());
+        }
+    };
+    if (ordered) {
+        for (std::size_t i = bvh.nodes.size(); i-- > 0;) inner_slots(std::uint32_t(i));
+        return;
+    }
     std::vector<std::uint32_t> order;
     order.reserve(bvh.nodes.size());
     std::vector<std::uint32_t> stack{0};
@@ -115,26 +156,11 @@ void refit_wide(WideMeshBvh<WideNode<N>>& bvh, std::span<const Triangle<float>> 
         stack.pop_back();
         order.push_back(n);
         for (std::size_t l = 0; l < N; ++l) {
-            const std::uint32_t w = bvh.nodes[n].child[l];
+            const std::uint32_t w = nodes[n].child[l];
             if (w != wide::empty_child && !wide::is_leaf(w)) stack.push_back(w);
         }
     }
-    for (auto it = order.rbegin(); it != order.rend(); ++it) {
-        WideNode<N>& node = bvh.nodes[*it];
-        for (std::size_t l = 0; l < N; ++l) {
-            const std::uint32_t w = node.child[l];
-            if (w == wide::empty_child) continue;
-            Aabb<float> box;
-            if (wide::is_leaf(w)) {
-                for (std::uint32_t b = wide::leaf_first(w), e = b + wide::leaf_count(w); b < e; ++b)
-                    for (std::size_t k = 0; k < TriangleBlock::lanes; ++k)
-                        if (bvh.blocks[b].prim[k] != invalid_id) box.extend(bvh.blocks[b].triangle(k).bounds());
-            } else {
-                box = bvh.nodes[w].union_box();
-            }
-            node.set_box(l, box);
-        }
-    }
+    for (auto it = order.rbegin(); it != order.rend(); ++it) inner_slots(*it);
 }
 
 // Closest hit; isa forces a kernel family (default: the widest the CPU runs).

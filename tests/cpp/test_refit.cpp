@@ -133,6 +133,67 @@ TYPED_TEST(RefitTyped, ThreadCountDoesNotChangeBytes) {
     }
 }
 
+// The fast refit sweeps the node array backwards, which is a post-order only under the builders' depth-first
+// layout; any other layout must give the same boxes (it falls back to the tree walk). Here the children pairs
+// are stored in reverse order, so most children come before their parents.
+TYPED_TEST(RefitTyped, AnyNodeLayoutGivesTheSameBoxes) {
+    using T = TypeParam;
+    const auto tris = cast<T>(make_soup(20000, 3));
+    const auto moved = deform<T>(tris, T(3), 4);
+    ThreadPool pool(3);
+    for (ThreadPool* p : {static_cast<ThreadPool*>(nullptr), &pool}) {
+        MeshBvh<T> mesh = build_mesh_bvh<T>(tris, {}, p);
+        const std::size_t n = mesh.bvh.nodes.size(), pairs = (n - 1) / 2;
+        auto to = [pairs](std::uint32_t i) { return i == 0 ? 0u : std::uint32_t(1 + 2 * (pairs - 1 - (i - 1) / 2) + (i - 1) % 2); };
+        MeshBvh<T> shuffled = mesh;
+        for (std::uint32_t i = 0; i < n; ++i) {
+            BinaryNode<T> node = mesh.bvh.nodes[i];
+            if (!node.is_leaf()) node.index = to(node.index);
+            shuffled.bvh.nodes[to(i)] = node;
+        }
+        refit<T>(mesh, moved, p);
+        refit<T>(shuffled, moved, p);
+        expect_valid(mesh, moved, 50, 5);
+        for (std::uint32_t i = 0; i < n; ++i) {
+            const Aabb<T> a = mesh.bvh.nodes[i].bounds(), b = shuffled.bvh.nodes[to(i)].bounds();
+            ASSERT_EQ(std::memcmp(&a, &b, sizeof a), 0) << "node " << i;
+        }
+    }
+}
+
+// The wide form's refit too: nodes stored children first give the same boxes and blocks.
+TEST(Refit, WideAnyNodeOrderGivesTheSameBoxes) {
+    const auto tris = make_soup(20000, 8);
+    const auto moved = deform<float>(tris, 3.0f, 6);
+    ThreadPool pool(2);
+    MeshBvh<float> mesh = build_mesh_bvh<float>(tris, {}, &pool);
+    ASSERT_FALSE(mesh.wide.empty());
+    const auto n = std::uint32_t(mesh.wide.nodes.size());
+    auto to = [n](std::uint32_t i) { return i == 0 ? 0u : n - i; };
+    WideMeshBvh<WideNode<8>> reversed = mesh.wide;
+    for (std::uint32_t i = 0; i < n; ++i) {
+        WideNode<8> node = mesh.wide.nodes[i];
+        for (std::uint32_t& w : node.child)
+            if (w != wide::empty_child && !wide::is_leaf(w)) w = to(w);
+        reversed.nodes[to(i)] = node;
+    }
+    for (ThreadPool* p : {static_cast<ThreadPool*>(nullptr), &pool}) {
+        refit<float>(mesh, moved, p);
+        refit_wide(reversed, moved, p);
+        ASSERT_EQ(std::memcmp(mesh.wide.blocks.data(), reversed.blocks.data(), mesh.wide.blocks.size() * sizeof(TriangleBlock)), 0);
+        for (std::uint32_t i = 0; i < n; ++i)
+            ASSERT_EQ(std::memcmp(mesh.wide.nodes[i].bounds, reversed.nodes[to(i)].bounds, sizeof mesh.wide.nodes[i].bounds), 0)
+                << "node " << i;
+        // And the refitted wide form traces like the brute force on the moved triangles.
+        std::mt19937 rng(2);
+        std::uniform_real_distribution<float> u(-60.0f, 60.0f);
+        for (int k = 0; k < 100; ++k) {
+            const Ray<float> ray{{u(rng), u(rng), 200.0f}, 0.0f, {u(rng) * 0.01f, u(rng) * 0.01f, -1.0f}};
+            ASSERT_EQ(compare_with_oracle<float>(moved, ray, intersect(reversed, ray)), "") << "ray " << k;
+        }
+    }
+}
+
 TYPED_TEST(RefitTyped, BoxesOnlyRefit) {
     using T = TypeParam;
     std::mt19937 rng(3);

@@ -4,6 +4,8 @@
 // The library is header-only and its users compile without -march, so every SIMD kernel is a function
 // with __attribute__((target(...))) and the caller picks one at run time. The CPU is asked once (the
 // answer is cached in a function-local static, thread-safe in C++11 and later).
+#include <cstddef>
+#include <cstdint>
 #include <stdexcept>
 #include <string>
 #include <string_view>
@@ -61,5 +63,15 @@ enum class Isa { best, scalar, avx2, avx512 };
     if (!cpu_supports(isa)) throw std::invalid_argument("isa: this CPU does not support " + std::string(name(isa)));
     return isa;
 }
+
+namespace detail {
+// A hint to fetch every cache line of [p, p + bytes) (64-byte lines; no effect on the result).
+inline void prefetch(const void* p, std::size_t bytes) {
+    constexpr std::uintptr_t line = 64;
+    const auto first = reinterpret_cast<std::uintptr_t>(p) & ~(line - 1);
+    const auto last = (reinterpret_cast<std::uintptr_t>(p) + bytes - 1) & ~(line - 1);
+    for (std::uintptr_t a = first; a <= last; a += line) __builtin_prefetch(reinterpret_cast<const void*>(a));
+}
+}  // namespace detail
 
 }  // namespace boxwood

@@ -11,12 +11,15 @@
 //
 // Wide nodes (node/wide.hpp) refit the same way: children(node) lists up to eight children and visit(node)
 // writes, for each child, the union of that child's children or primitives into the parent's child slot.
+#include <atomic>
 #include <cstddef>
 #include <cstdint>
 #include <span>
 #include <stdexcept>
 #include <string>
 #include <type_traits>
+#include <utility>
+#include <vector>
 
 #include "boxwood/bvh.hpp"
 #include "boxwood/build/relayout.hpp"
@@ -24,15 +27,24 @@
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/parallel/thread_pool.hpp"
 #include "boxwood/primitive/triangle.hpp"
+#include "boxwood/simd/cpu.hpp"
 
 namespace boxwood {
 
 namespace detail {
-// Recomputes every box of `bvh`; leaf_box(begin, end) gives the union over the leaf-order slots
-// [begin, end).
+// Node i's box from its primitives (leaf) or its children's boxes.
 template <class T, class LeafBox>
-void refit_boxes(BinaryBvh<T>& bvh, LeafBox&& leaf_box, ThreadPool* pool) {
-    if (bvh.nodes.empty()) return;
+void refit_node(BinaryNode<T>* nodes, std::uint32_t i, LeafBox& leaf_box) {
+    BinaryNode<T>& n = nodes[i];
+    if (n.is_leaf())
+        n.set_bounds(leaf_box(n.index, n.index + n.prim_count));
+    else
+        n.set_bounds(merge(nodes[n.index].bounds(), nodes[n.index + 1].bounds()));
+}
+
+// refit_boxes for any layout: detail::bottom_up's walk (build/relayout.hpp).
+template <class T, class LeafBox>
+void refit_boxes_general(BinaryBvh<T>& bvh, LeafBox&& leaf_box, ThreadPool* pool) {
     BinaryNode<T>* nodes = bvh.nodes.data();
     auto children = [nodes](std::uint32_t i, std::uint32_t out[2]) {
         if (nodes[i].is_leaf()) return false;
@@ -40,14 +52,83 @@ void refit_boxes(BinaryBvh<T>& bvh, LeafBox&& leaf_box, ThreadPool* pool) {
         out[1] = nodes[i].index + 1;
         return true;
     };
-    auto visit = [nodes, &leaf_box](std::uint32_t i) {
-        BinaryNode<T>& n = nodes[i];
-        if (n.is_leaf())
-            n.set_bounds(leaf_box(n.index, n.index + n.prim_count));
-        else
-            n.set_bounds(merge(nodes[n.index].bounds(), nodes[n.index + 1].bounds()));
-    };
+    auto visit = [nodes, &leaf_box](std::uint32_t i) { refit_node(nodes, i, leaf_box); };
     bottom_up(0, children, visit, pool);
+}
+
+// Recomputes every box of `bvh`; leaf_box(begin, end) gives the union over the leaf-order slots
+// [begin, end).
+//
+// Fast path: the layout contract (build/layout.hpp: root at 0, children pairs adjacent, numbered depth first)
+// puts every child after its parent, so a sweep from the last node to the first is a post-order that walks
+// memory in order, with no stack. Under the contract the descendants of a node (not the node itself, which sits
+// in its parent's pair) fill one contiguous range, from its children pair up to the pair of the next inner node
+// in pre-order outside it; each range below relayout_split_depth is one task for the pool, the few nodes above
+// run on the caller in reverse pre-order. A tree that breaks the contract (a child at or before its parent, or
+// outside its range) is noticed during the sweep and refitted again by the general bottom_up, so the result
+// never depends on the layout.
+template <class T, class LeafBox>
+void refit_boxes(BinaryBvh<T>& bvh, LeafBox&& leaf_box, ThreadPool* pool) {
+    if (bvh.nodes.empty()) return;
+    BinaryNode<T>* nodes = bvh.nodes.data();
+    const auto count = std::uint32_t(bvh.nodes.size());
+    auto visit = [nodes, &leaf_box](std::uint32_t i) { refit_node(nodes, i, leaf_box); };
+    // The top in pre-order; a task is a node at the split depth (its descendants' range follows below).
+    struct Top {
+        std::uint32_t node;
+        bool task;
+    };
+    std::vector<Top> top;
+    std::vector<std::pair<std::uint32_t, std::size_t>> stack{{0, 0}};
+    const std::size_t split_depth = pool ? relayout_split_depth : 0;
+    while (!stack.empty()) {
+        const auto [i, depth] = stack.back();
+        stack.pop_back();
+        const BinaryNode<T>& n = nodes[i];
+        const bool task = !n.is_leaf() && depth == split_depth;
+        top.push_back({i, task});
+        if (!n.is_leaf() && !task) {
+            if (n.index >= count - 1) return refit_boxes_general(bvh, leaf_box, pool);
+            stack.push_back({n.index + 1, depth + 1});
+            stack.push_back({n.index, depth + 1});
+        }
+    }
+    struct Range {
+        std::uint32_t node, begin, end;
+    };
+    std::vector<Range> tasks;
+    for (std::size_t k = 0; k < top.size(); ++k) {
+        if (!top[k].task) continue;
+        std::uint32_t end = count;
+        for (std::size_t m = k + 1; m < top.size(); ++m)
+            if (!nodes[top[m].node].is_leaf()) {
+                end = nodes[top[m].node].index;
+                break;
+            }
+        const Range r{top[k].node, nodes[top[k].node].index, end};
+        // The children pair inside the range, ranges disjoint and in order: otherwise not the contract's layout.
+        if (r.begin <= r.node || r.begin + 1 >= r.end || r.end > count || (!tasks.empty() && r.begin < tasks.back().end))
+            return refit_boxes_general(bvh, leaf_box, pool);
+        tasks.push_back(r);
+    }
+    std::atomic<bool> broken{false};
+    parallel_for(pool, 0, tasks.size(), 1, [&](std::size_t b, std::size_t e) {
+        for (std::size_t t = b; t < e && !broken.load(std::memory_order_relaxed); ++t) {
+            const Range r = tasks[t];
+            for (std::uint32_t i = r.end; i-- > r.begin;) {
+                const BinaryNode<T>& n = nodes[i];
+                if (!n.is_leaf() && (n.index <= i || n.index + 1 >= r.end)) {
+                    broken = true;
+                    return;
+                }
+                visit(i);
+            }
+            visit(r.node);
+        }
+    });
+    if (broken) return refit_boxes_general(bvh, leaf_box, pool);
+    for (std::size_t k = top.size(); k-- > 0;)
+        if (!top[k].task) visit(top[k].node);
 }
 }  // namespace detail
 
@@ -81,15 +162,20 @@ void refit(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, ThreadPool* pool
         }, pool);
         bad != InputError::npos)
         throw InputError("triangles", bad, "triangles[" + std::to_string(bad) + "] has a non-finite vertex");
-    // Each leaf gathers its own triangles into leaf order as it is visited: one pass over the triangles.
+    // The triangles into leaf order first, then the boxes from them: two passes, but each streams, and together
+    // they take half the time of gathering inside the tree walk (0.9M-triangle dragon).
     const std::uint32_t* ids = mesh.bvh.prim_ids.data();
     Triangle<T>* leaf_tris = mesh.triangles.data();
-    detail::refit_boxes(mesh.bvh, [leaf_tris, ids, tris](std::uint32_t b, std::uint32_t e) {
-        Aabb<T> box;
-        for (std::uint32_t k = b; k < e; ++k) {
+    constexpr std::size_t ahead = 16;
+    parallel_for(pool, 0, tris.size(), 1 << 14, [&](std::size_t b, std::size_t e) {
+        for (std::size_t k = b; k < e; ++k) {
+            if (k + ahead < e) detail::prefetch(&tris[ids[k + ahead]], sizeof(Triangle<T>));
             leaf_tris[k] = tris[ids[k]];
-            box.extend(leaf_tris[k].bounds());
         }
+    });
+    detail::refit_boxes(mesh.bvh, [leaf_tris](std::uint32_t b, std::uint32_t e) {
+        Aabb<T> box;
+        for (std::uint32_t k = b; k < e; ++k) box.extend(leaf_tris[k].bounds());
         return box;
     }, pool);
     // The wide form ray queries use keeps its topology too.
