@@ -13,7 +13,8 @@ Sequences (issue 6, item 5):
 Strategies for a mesh: ``refit`` (``bvh.refit`` every frame), ``rebuild`` (a new ``boxwood.BVH`` every frame with
 the fast preset, the builder ``update()`` itself uses for its full rebuilds, include/boxwood/update/policy.hpp)
 and ``policy`` (``bvh.update``, which refits, rebuilds the subtrees that degraded or rebuilds all, by the SAH
-cost). Refit and policy start from the default builder's tree over frame 0; frames 1..N are timed.
+cost, given the ray budget's time per frame as ``ray_ms``: the rate measured last, scaled by SAH cost to a tree of
+its last build's quality; the thresholds decide until the first measured frame). Refit and policy start from the default builder's tree over frame 0; frames 1..N are timed.
 A Scene offers one way to move instances: ``set_transform`` for each, then ``commit()``, which rebuilds the top
 level over the instances' world boxes (include/boxwood/scene.hpp has no TLAS refit), so that is its one strategy.
 
@@ -350,7 +351,7 @@ def _mesh_rays(vertices, faces, camera_size: tuple[int, int], count: int, thread
 
 
 def _run_mesh(sequence, frames: int, ray_frames: set[int], camera_size: tuple[int, int], count: int, repeats: int,
-              threads, tick) -> dict:
+              threads, tick, ray_budget: int) -> dict:
     import boxwood
 
     faces = sequence.faces
@@ -361,6 +362,7 @@ def _run_mesh(sequence, frames: int, ray_frames: set[int], camera_size: tuple[in
     first_cost = {name: float(tree.stats()["sah_cost"]) for name, tree in trees.items()}
     tracks = {name: _Track() for name in STRATEGIES}
     diffuse_counts = []
+    policy_ray_ms = None
     for frame in range(1, frames + 1):
         vertices = sequence.vertices(frame / frames)
         rays = _mesh_rays(vertices, faces, camera_size, count, threads) if frame in ray_frames else None
@@ -377,9 +379,12 @@ def _run_mesh(sequence, frames: int, ray_frames: set[int], camera_size: tuple[in
                 trees[name] = boxwood.BVH(vertices, faces, quality=REBUILD_QUALITY, threads=threads)
                 record["action"] = "rebuild"
             else:
-                report = trees[name].update(vertices, threads=threads)
+                # The policy weighs the ray budget's time (at the rate measured last, scaled to the quality of
+                # its last build) against its rebuild time; None until the first measured frame.
+                report = trees[name].update(vertices, ray_ms=policy_ray_ms, threads=threads)
                 record["action"] = report["action"]
                 record["update_report"] = dict(report)
+                record["ray_ms_given"] = policy_ray_ms
             record["update_ms"] = 1e3 * (time.perf_counter() - start)
             record["sah_cost"] = float(trees[name].stats()["sah_cost"])
             if rays is not None:
@@ -391,6 +396,9 @@ def _run_mesh(sequence, frames: int, ray_frames: set[int], camera_size: tuple[in
                     tracks[name].problems.append(f"frame {frame}: {problem.replace('default builder', 'rebuilt tree')}")
                 record["rays"] = len(hits)
                 record["mrays_per_s"] = len(hits) / seconds / 1e6 if len(hits) else None
+                if name == "policy" and record["mrays_per_s"]:
+                    reference = report["cost_after"] if report["action"] != "refit" else report["cost_before"]
+                    policy_ray_ms = ray_budget / (record["mrays_per_s"] * 1e3) * reference / record["sah_cost"]
                 record["rebuilt_sah_cost"] = rays.rebuilt_cost
                 record["sah_ratio_to_rebuilt"] = record["sah_cost"] / rays.rebuilt_cost
             tracks[name].frames.append(record)
@@ -429,7 +437,7 @@ def _scene_rays(sequence: Instances, transforms: np.ndarray, scene, camera_size:
 
 
 def _run_instances(sequence: Instances, frames: int, ray_frames: set[int], camera_size: tuple[int, int], count: int,
-                   repeats: int, threads, tick) -> dict:
+                   repeats: int, threads, tick, ray_budget: int) -> dict:
     import boxwood
 
     bvhs = [boxwood.BVH(v, f, threads=threads) for _, v, f in sequence.meshes]
@@ -534,7 +542,7 @@ def benchmark(sequences: dict[str, object], frames: int = 100, ray_every: int = 
     for name, sequence in sequences.items():
         tick = (lambda n=name: progress(n)) if progress else (lambda: None)
         run = _run_instances if isinstance(sequence, Instances) else _run_mesh
-        entry = run(sequence, frames, ray_frames, tuple(camera_size), rays, repeats, threads, tick)
+        entry = run(sequence, frames, ray_frames, tuple(camera_size), rays, repeats, threads, tick, ray_budget)
         for strategy in entry["strategies"].values():
             _summarise(strategy, ray_budget)
         results[name] = entry

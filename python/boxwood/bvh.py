@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 from typing import Any, NamedTuple
 
@@ -477,11 +478,11 @@ class BVH:
             ValueError naming the first non-finite vertex or out-of-range index; for a spatial_split tree.
         """
         self._impl.move_vertices(_as_n3(vertices, "vertices", "f"), self._require_faces("refit"), False,
-                                 1.0, 1.0, 0.0, 1.0, _threads(threads))
+                                 1.0, 1.0, 0.0, 1.0, 0.0, _threads(threads))
 
     def update(self, vertices, refit_threshold: float = 1.2, rebuild_threshold: float = 3.0,
                partial_max_fraction: float = 0.25, partial_min_share: float = 0.6,
-               threads: int | None = None) -> dict:
+               ray_ms: float | None = None, threads: int | None = None) -> dict:
         """Moves the mesh to new vertex positions and repairs the tree as far as its SAH cost says.
 
         The tree is refitted; if its SAH cost grew by more than ``refit_threshold`` times the cost at the
@@ -491,14 +492,28 @@ class BVH:
         against the tree as built; passing other thresholds than the last call makes the current tree the
         new reference.
 
+        ``ray_ms``, the time your ray work per frame takes on a freshly built tree (in ms, e.g. measured on the
+        first frame), replaces ``refit_threshold`` by what the growth costs: the tree is rebuilt once the ray
+        time lost since the last rebuild, the sum over frames of ``ray_ms * (cost_after_refit / cost_before -
+        1)``, reaches the time a rebuild takes (the last one timed; until one has been, the thresholds decide).
+        It may change from call to call without resetting the reference.
+
         Returns:
             dict: ``action`` (``"refit"``, ``"partial"`` or ``"rebuild"``), ``cost_before``,
             ``cost_after_refit``, ``cost_after``, ``refit_ms``, ``measure_ms``, ``rebuild_ms``,
-            ``rebuilt_subtrees``, ``rebuilt_primitives``.
+            ``rebuilt_subtrees``, ``rebuilt_primitives``; with ``ray_ms``: ``lost_ray_ms`` (the loss so far,
+            this frame included; 0 after a rebuild) and ``expected_rebuild_ms`` (what it was weighed against;
+            0 while no rebuild has been timed).
+
+        Raises:
+            ValueError: a threshold out of range, ``ray_ms`` negative or not finite, or bad vertices.
         """
+        ray = 0.0 if ray_ms is None else float(ray_ms)
+        if not (math.isfinite(ray) and ray >= 0):
+            raise ValueError(f"ray_ms must be finite and >= 0, got {ray_ms!r}")
         return self._impl.move_vertices(_as_n3(vertices, "vertices", "f"), self._require_faces("update"), True,
                                         float(refit_threshold), float(rebuild_threshold), float(partial_max_fraction),
-                                        float(partial_min_share), _threads(threads))
+                                        float(partial_min_share), ray, _threads(threads))
 
     def _require_faces(self, what: str) -> np.ndarray:
         if self._faces is None:

@@ -145,7 +145,7 @@ public:
     // only, or, with a policy config, refit and repair as update/policy.hpp decides. Returns the report.
     nb::object move_vertices(const AnyArray& vertices, const AnyArray& faces, bool repair, double refit_threshold,
                              double rebuild_threshold, double partial_max_fraction, double partial_min_share,
-                             nb::handle threads) {
+                             double ray_ms, nb::handle threads) {
         const auto v = view_n3<double>(vertices, "vertices", true);
         const auto f = view_n3<std::int64_t>(faces, "faces", false);
         const std::size_t nv = vertices.shape(0), nf = faces.shape(0);
@@ -178,6 +178,7 @@ public:
                 config.partial_min_share = partial_min_share;
                 // New thresholds: the tree as it is now becomes the reference that growth is measured against.
                 if (!same_policy(policy_->config(), config)) policy_.emplace(old->mesh, config);
+                policy_->set_ray_ms(ray_ms);  // the caller's ray time may change every frame: not a new reference
                 report = update<T>(state->mesh, tris, *policy_, p);
                 if (report.action == UpdateAction::full_rebuild) state->rebuilt_with = config.rebuild;
             } else {
@@ -197,6 +198,8 @@ public:
         d["rebuild_ms"] = report.rebuild_ms;
         d["rebuilt_subtrees"] = report.rebuilt_subtrees;
         d["rebuilt_primitives"] = report.rebuilt_primitives;
+        d["lost_ray_ms"] = report.lost_ray_ms;
+        d["expected_rebuild_ms"] = report.expected_rebuild_ms;
         return d;
     }
 
@@ -507,7 +510,7 @@ void register_mesh_bvh(nb::module_& m, const char* name) {
         .def("set_recipe", &C::set_recipe, "builder"_a.none(), "optimizer"_a.none(), "quality"_a.none(), "settings"_a,
              "build_ms"_a, "threads"_a)
         .def("move_vertices", &C::move_vertices, "vertices"_a, "faces"_a, "repair"_a, "refit_threshold"_a,
-             "rebuild_threshold"_a, "partial_max_fraction"_a, "partial_min_share"_a, "threads"_a.none(),
+             "rebuild_threshold"_a, "partial_max_fraction"_a, "partial_min_share"_a, "ray_ms"_a, "threads"_a.none(),
              "Refit to new vertices (same faces); with repair, refit and repair by the update policy")
         .def("to_bytes", &C::to_bytes, "metadata"_a)
         .def("save", &C::save, "path"_a, "metadata"_a)

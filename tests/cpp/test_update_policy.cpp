@@ -2,6 +2,8 @@
 // rebuilds everything after an explosion; whatever it does, the tree stays valid and rays equal the oracle.
 #include <gtest/gtest.h>
 
+#include <limits>
+
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -183,6 +185,83 @@ TEST(UpdatePolicy, Thresholds) {
     bad([](auto& c) { c.partial_min_share = 0; });
     bad([](auto& c) { c.partial_max_subtrees = 0; });
     bad([](auto& c) { c.partial_descend_share = 0; });
+    bad([](auto& c) { c.ray_ms = -1; });
+    bad([](auto& c) { c.ray_ms = std::numeric_limits<double>::quiet_NaN(); });
+    bad([](auto& c) { c.rebuild_ms = std::numeric_limits<double>::infinity(); });
+}
+
+// With the caller's ray time, the loss ray_ms (growth - 1) is summed frame by frame and the tree is rebuilt
+// the frame it reaches the rebuild time, whatever the thresholds say; after the rebuild the loss starts again
+// from zero and the measured rebuild time becomes the expected one.
+TEST(UpdatePolicy, RayTimeWeighsLossAgainstRebuild) {
+    const auto tris = sphere_mesh();
+    const MeshBvh<float> built = build_mesh_bvh<float>(tris);
+    // A slow drift: each frame shears the sphere a little further (growth well under the 1.2 threshold).
+    auto frame_tris = [&](int f) {
+        const float s = 0.02f * float(f);
+        return moved(tris, [&](const V& p) { return V{p.x + s * p.y, p.y + s * std::sin(p.x), p.z}; });
+    };
+    {   // Expensive rays, a known cheap rebuild: the accumulated loss decides, below the refit threshold.
+        MeshBvh<float> mesh = built;
+        UpdatePolicy<float>::Config c;
+        c.ray_ms = 1000;
+        c.rebuild_ms = 2;
+        UpdatePolicy<float> policy(mesh, c);
+        double lost = 0;
+        bool rebuilt = false;
+        for (int f = 1; f <= 30 && !rebuilt; ++f) {
+            const auto now = frame_tris(f);
+            const UpdateReport r = update<float>(mesh, now, policy);
+            lost += c.ray_ms * std::max(0.0, r.cost_after_refit / r.cost_before - 1.0);
+            EXPECT_NEAR(r.lost_ray_ms, lost, 1e-9 * lost) << f;
+            EXPECT_EQ(r.expected_rebuild_ms, 2.0) << f;
+            if (r.action == UpdateAction::refit) {
+                EXPECT_LT(lost, 2.0) << f;
+                continue;
+            }
+            EXPECT_GE(lost, 2.0) << f;
+            EXPECT_LE(r.cost_after_refit, policy.config().refit_threshold * r.cost_before) << "the thresholds would refit";
+            expect_valid(mesh, now, std::uint32_t(f));
+            rebuilt = true;
+            // The loss starts again, weighed against the rebuild just timed (a full one) or the old estimate.
+            const UpdateReport next = update<float>(mesh, now, policy);
+            EXPECT_EQ(next.action, UpdateAction::refit);
+            EXPECT_EQ(next.lost_ray_ms, 0.0);
+            EXPECT_EQ(next.expected_rebuild_ms, r.action == UpdateAction::full_rebuild ? r.rebuild_ms : 2.0);
+        }
+        EXPECT_TRUE(rebuilt);
+    }
+    {   // Cheap rays, an expensive rebuild: even an explosion far past both thresholds only refits.
+        MeshBvh<float> mesh = built;
+        UpdatePolicy<float>::Config c;
+        c.ray_ms = 1e-6;
+        c.rebuild_ms = 1e6;
+        UpdatePolicy<float> policy(mesh, c);
+        const auto now = moved(tris, [](const V& p) { return V{p.x * p.x, p.y * 40, std::sin(p.z) * 50}; });
+        const UpdateReport r = update<float>(mesh, now, policy);
+        EXPECT_GT(r.cost_after_refit, c.rebuild_threshold * r.cost_before);
+        EXPECT_EQ(r.action, UpdateAction::refit);
+        expect_valid(mesh, now, 12);
+        // ray_ms changed between frames keeps the reference; 0 returns to the thresholds, which rebuild.
+        policy.set_ray_ms(0);
+        EXPECT_EQ(policy.build_cost(), r.cost_before);
+        EXPECT_NE(update<float>(mesh, now, policy).action, UpdateAction::refit);
+        EXPECT_THROW(policy.set_ray_ms(-2), std::invalid_argument);
+    }
+    {   // No rebuild time known yet: the thresholds decide the first rebuild, whose time is then used.
+        MeshBvh<float> mesh = built;
+        UpdatePolicy<float>::Config c;
+        c.ray_ms = 1e-6;
+        UpdatePolicy<float> policy(mesh, c);
+        const auto now = moved(tris, [](const V& p) { return V{p.x * p.x, p.y * 40, std::sin(p.z) * 50}; });
+        const UpdateReport r = update<float>(mesh, now, policy);
+        EXPECT_EQ(r.action, UpdateAction::full_rebuild);
+        EXPECT_EQ(r.expected_rebuild_ms, 0.0);
+        const auto later = moved(tris, [](const V& p) { return V{p.x * 3, p.y * p.y, std::cos(p.z) * 70}; });
+        const UpdateReport r2 = update<float>(mesh, later, policy);
+        EXPECT_EQ(r2.action, UpdateAction::refit);  // the loss is tiny next to the rebuild just timed
+        EXPECT_EQ(r2.expected_rebuild_ms, r.rebuild_ms);
+    }
 }
 
 TEST(UpdatePolicy, DegenerateInputs) {

@@ -69,6 +69,33 @@ def test_update_picks_refit_partial_or_rebuild():
         b2.update(V, refit_threshold=0.5)
 
 
+def test_update_with_ray_time_weighs_loss_against_rebuild():
+    V, F = sphere()
+    rng = np.random.default_rng(3)
+    scrambled = rng.permutation(V)
+    bvh = boxwood.BVH(V, F)
+    # No rebuild timed yet: the thresholds decide, and the rebuild they ask for is timed.
+    r = bvh.update(scrambled, ray_ms=1e-6)
+    assert r["action"] == "rebuild" and r["expected_rebuild_ms"] == 0.0
+    # Now cheap rays never pay for a rebuild, even for a tree past the refit threshold (another scramble).
+    r2 = bvh.update(rng.permutation(V), ray_ms=1e-6)
+    assert r2["action"] == "refit" and r2["cost_after_refit"] > 1.2 * r2["cost_before"]
+    assert r2["expected_rebuild_ms"] == r["rebuild_ms"]
+    assert r2["lost_ray_ms"] == pytest.approx(1e-6 * (r2["cost_after_refit"] / r2["cost_before"] - 1))
+    # Expensive rays: the loss passes the rebuild time at once, so the same tree is rebuilt, and the loss
+    # starts again from zero.
+    C = rng.permutation(V)
+    r3 = bvh.update(C, ray_ms=1e9)
+    assert r3["action"] in ("partial", "rebuild") and r3["lost_ray_ms"] >= r3["expected_rebuild_ms"] > 0
+    assert bvh.update(C, ray_ms=1e9)["lost_ray_ms"] < 1e-3  # growth 1 to rounding
+    fresh = boxwood.BVH(C, F)
+    o, d = rng.uniform(-2, 2, (300, 3)), rng.normal(size=(300, 3))
+    assert np.allclose(bvh.intersect(o, d).t, fresh.intersect(o, d).t, rtol=1e-5)
+    for bad in (-1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="ray_ms"):
+            bvh.update(V, ray_ms=bad)
+
+
 def _overlap(alo, ahi, blo, bhi):
     return np.all((alo <= bhi) & (blo <= ahi), axis=-1)
 

@@ -19,14 +19,24 @@
 // primitives, and of all the selections that hold at least partial_min_share of the growth below the root
 // the one with the fewest primitives is rebuilt. If none does, the growth is spread out (an explosion) and
 // the whole tree is rebuilt with the caller's recipe.
+//
+// With the caller's ray time per frame (Config::ray_ms), the refit threshold is replaced by what the growth
+// costs: the ray time lost since the last rebuild, the sum over frames of ray_ms (cost_after_refit /
+// cost_before - 1) (ray time taken as proportional to SAH cost, the SAH's own model), is weighed against the
+// time a rebuild takes (the last one measured), and the tree is rebuilt once the loss reaches it. This is the
+// rent-or-buy rule (2-competitive whatever the motion; for a loss growing linearly with the frames since the
+// rebuild it picks the period that minimises rebuild plus loss per frame). Until a rebuild has been timed, the
+// thresholds decide.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <optional>
 #include <queue>
 #include <span>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "boxwood/build/binned_sah.hpp"
@@ -50,6 +60,9 @@ struct UpdateReport {
     double cost_after = 0;        // SAH cost of the tree update() leaves
     double refit_ms = 0, measure_ms = 0, rebuild_ms = 0;  // wall time per phase
     std::size_t rebuilt_subtrees = 0, rebuilt_primitives = 0;  // partial: what was rebuilt
+    // With Config::ray_ms: the ray time lost to the refitted tree since the last rebuild, this frame included
+    // (0 after a rebuild), and the rebuild time it was weighed against (0 while none has been timed).
+    double lost_ray_ms = 0, expected_rebuild_ms = 0;
 };
 
 template <class T>
@@ -72,6 +85,11 @@ public:
         BuildRecipe<T> rebuild = preset<T>(Quality::fast);  // full rebuilds (default: LBVH + leaf collapse)
         typename BinnedSahBuilder<T>::Config partial{};     // subtree rebuilds
         SahCost sah{};                                      // the cost model that is measured
+        // The caller's ray work per frame in ms, on a tree as good as the last build (>= 0; 0: not given, the
+        // thresholds decide). See the header comment; set_ray_ms changes it between frames.
+        double ray_ms = 0;
+        // The expected rebuild time in ms before update() has timed one (0: unknown, thresholds until then).
+        double rebuild_ms = 0;
     };
 
     // Records `mesh` as just built: its cost is the reference that growth is measured against.
@@ -86,6 +104,9 @@ public:
         if (!(config.partial_descend_share > 0.0 && config.partial_descend_share <= 1.0))
             throw std::invalid_argument("partial_descend_share must be in (0, 1]");
         if (config.partial_max_subtrees < 1) throw std::invalid_argument("partial_max_subtrees must be >= 1");
+        check_ms(config.ray_ms, "ray_ms");
+        check_ms(config.rebuild_ms, "rebuild_ms");
+        rebuild_ms_ = config.rebuild_ms;
         record(mesh.bvh);
     }
 
@@ -93,7 +114,25 @@ public:
     void record(const BinaryBvh<T>& bvh, ThreadPool* pool = nullptr) {
         terms_.resize(bvh.nodes.size());
         cost_ = measure(bvh, terms_, pool);
+        lost_ray_ms_ = 0;
     }
+
+    // The caller's ray time per frame from now on (ms, >= 0; 0: back to the thresholds). Keeps the reference.
+    void set_ray_ms(double ray_ms) {
+        check_ms(ray_ms, "ray_ms");
+        config_.ray_ms = ray_ms;
+    }
+    // Ray-time mode (see the header comment): adds this frame's loss and says whether to rebuild; nullopt when
+    // the thresholds decide (no ray time given, or no rebuild time known yet).
+    [[nodiscard]] std::optional<bool> weigh(double growth, UpdateReport& report) {
+        if (config_.ray_ms <= 0 || rebuild_ms_ <= 0) return std::nullopt;
+        lost_ray_ms_ += config_.ray_ms * std::max(0.0, growth - 1.0);
+        report.lost_ray_ms = lost_ray_ms_;
+        report.expected_rebuild_ms = rebuild_ms_;
+        return lost_ray_ms_ >= rebuild_ms_;
+    }
+    // A full rebuild took this long: what the next one is expected to take.
+    void timed_rebuild(double ms) { rebuild_ms_ = ms; }
 
     [[nodiscard]] double build_cost() const { return cost_; }
     [[nodiscard]] const Config& config() const { return config_; }
@@ -130,9 +169,15 @@ public:
     [[nodiscard]] std::span<const double> recorded_terms() const { return terms_; }
 
 private:
+    static void check_ms(double ms, const char* name) {
+        if (!(ms >= 0.0 && std::isfinite(ms))) throw std::invalid_argument(std::string(name) + " must be finite and >= 0");
+    }
+
     Config config_;
     double cost_ = 0;
     std::vector<double> terms_;
+    double lost_ray_ms_ = 0;  // since the last record()
+    double rebuild_ms_ = 0;   // the last full rebuild's time (or Config::rebuild_ms before one)
 };
 
 namespace detail {
@@ -304,7 +349,11 @@ UpdateReport update(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, UpdateP
     report.measure_ms = ms(t1, t2);
     const auto& config = policy.config();
     const double growth = report.cost_before > 0 ? report.cost_after_refit / report.cost_before : 1.0;
-    if (growth <= config.refit_threshold) return report;
+    if (const std::optional<bool> rebuild = policy.weigh(growth, report)) {
+        if (!*rebuild) return report;
+    } else if (growth <= config.refit_threshold) {
+        return report;
+    }
 
     if (growth < config.rebuild_threshold && detail::partial_rebuild(mesh, tris, policy, terms, report, pool)) {
         report.action = UpdateAction::partial_rebuild;
@@ -316,6 +365,7 @@ UpdateReport update(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, UpdateP
     }
     const auto t3 = clock::now();
     report.rebuild_ms = ms(t2, t3);
+    if (report.action == UpdateAction::full_rebuild) policy.timed_rebuild(report.rebuild_ms);
     policy.record(mesh.bvh, pool);
     report.cost_after = policy.build_cost();
     report.measure_ms += ms(t3, clock::now());
