@@ -57,10 +57,12 @@ std::size_t first_bad(std::size_t n, Bad&& bad, ThreadPool* pool) {
 // coordinate (or one that overflows T), a face index that is negative or >= vertex_count.
 // Zero-area triangles are accepted and stored in a canonical form (same points) that the intersection test
 // never reports (see canonical_degenerate in primitive/triangle.hpp).
+//
+// make_triangles_into writes them into `tris` instead (resized to the face count, its memory reused: for a
+// caller that moves a mesh every frame); on an error its contents are unspecified.
 template <class T, class VertexAt, class FaceAt>
-[[nodiscard]] std::vector<Triangle<T>> make_triangles(std::size_t vertex_count, VertexAt&& vertex,
-                                                      std::size_t face_count, FaceAt&& face,
-                                                      ThreadPool* pool = nullptr) {
+void make_triangles_into(std::vector<Triangle<T>>& tris, std::size_t vertex_count, VertexAt&& vertex,
+                         std::size_t face_count, FaceAt&& face, ThreadPool* pool = nullptr) {
     if (face_count == 0) throw InputError("faces", InputError::npos, "the mesh has no faces");
     if (face_count >= std::size_t{invalid_id})
         throw InputError("faces", InputError::npos, "too many faces (limit 2^32 - 2)");
@@ -77,9 +79,15 @@ template <class T, class VertexAt, class FaceAt>
                              std::to_string(double(p[1])) + ", " + std::to_string(double(p[2])) + ")");
     }
     const auto n = static_cast<std::int64_t>(vertex_count);
+    // Faces are checked as they are gathered (one pass over them); a bad one stops its chunk, and the smallest
+    // bad index is reported.
+    tris.resize(face_count);
     if (const std::size_t bad = detail::first_bad(face_count, [&](std::size_t i) {
             const std::array<std::int64_t, 3> f = face(i);
-            return f[0] < 0 || f[1] < 0 || f[2] < 0 || f[0] >= n || f[1] >= n || f[2] >= n;
+            if (f[0] < 0 || f[1] < 0 || f[2] < 0 || f[0] >= n || f[1] >= n || f[2] >= n) return true;
+            const Triangle<T> tri{as_t(std::size_t(f[0])), as_t(std::size_t(f[1])), as_t(std::size_t(f[2]))};
+            tris[i] = is_degenerate(tri) ? canonical_degenerate(tri) : tri;
+            return false;
         }, pool);
         bad != InputError::npos) {
         const std::array<std::int64_t, 3> f = face(bad);
@@ -88,14 +96,14 @@ template <class T, class VertexAt, class FaceAt>
                              ", " + std::to_string(f[2]) + ") refers to a vertex outside [0, " +
                              std::to_string(vertex_count) + ")");
     }
-    std::vector<Triangle<T>> tris(face_count);
-    parallel_for(pool, 0, face_count, 1 << 14, [&](std::size_t b, std::size_t e) {
-        for (std::size_t i = b; i < e; ++i) {
-            const std::array<std::int64_t, 3> f = face(i);
-            const Triangle<T> tri{as_t(std::size_t(f[0])), as_t(std::size_t(f[1])), as_t(std::size_t(f[2]))};
-            tris[i] = is_degenerate(tri) ? canonical_degenerate(tri) : tri;
-        }
-    });
+}
+
+template <class T, class VertexAt, class FaceAt>
+[[nodiscard]] std::vector<Triangle<T>> make_triangles(std::size_t vertex_count, VertexAt&& vertex,
+                                                      std::size_t face_count, FaceAt&& face,
+                                                      ThreadPool* pool = nullptr) {
+    std::vector<Triangle<T>> tris;
+    make_triangles_into<T>(tris, vertex_count, vertex, face_count, face, pool);
     return tris;
 }
 

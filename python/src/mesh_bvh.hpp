@@ -31,7 +31,6 @@ template <class T>
 struct MeshState {
     MeshBvh<T> mesh;
     std::size_t face_count = 0;  // the caller's triangles; mesh.triangles has one per reference (spatial splits)
-    TreeMetrics metrics;
     // Set when update() rebuilt the whole tree: the builder (and optimizer) of that rebuild, which stats()
     // reports instead of the recipe's.
     std::optional<BuildRecipe<T>> rebuilt_with;
@@ -74,7 +73,18 @@ struct MeshState {
         return normals;
     }
 
-    std::optional<double> epo;  // end-point overlap, guarded by epo_mutex
+    // The tree's metrics under the cost constants `sah`: computed when stats() first asks (not on every refit,
+    // where they would cost a fifth of the refit of a large mesh) and kept for those constants.
+    TreeMetrics tree_metrics(const SahCost& sah) {
+        std::lock_guard lock(epo_mutex);
+        if (!metrics || metrics->constants.traversal_cost != sah.traversal_cost ||
+            metrics->constants.intersection_cost != sah.intersection_cost)
+            metrics = compute_metrics(mesh.bvh, sah);
+        return *metrics;
+    }
+
+    std::optional<double> epo;  // end-point overlap, guarded by epo_mutex (as the metrics are)
+    std::optional<TreeMetrics> metrics;
     std::mutex epo_mutex;
 
 private:
@@ -135,9 +145,8 @@ public:
         recipe_ = make_recipe<T>(builder, optimizer, quality, settings);
         build_ms_ = build_ms;
         threads_ = threads;
-        // A just-loaded tree, not yet shared: its metrics follow the recipe's cost constants.
+        // A just-loaded tree, not yet shared: the policy's reference follows the recipe's cost constants.
         std::lock_guard lock(*mutex_);
-        state_->metrics = compute_metrics(state_->mesh.bvh, sah());
         policy_.emplace(state_->mesh, policy_config(policy_->config()));
     }
 
@@ -163,10 +172,15 @@ public:
             if (old->has_duplicates())
                 throw std::invalid_argument("refit and update do not support trees that list triangles more than once "
                                             "(builder 'spatial_split'); rebuild instead");
-            const std::vector<Triangle<T>> tris = make_triangles<T>(
-                nv, [&](std::size_t i) { return std::array<double, 3>{v(i, 0), v(i, 1), v(i, 2)}; }, nf,
+            std::vector<Triangle<T>>& tris = scratch_triangles_;
+            make_triangles_into<T>(
+                tris, nv, [&](std::size_t i) { return std::array<double, 3>{v(i, 0), v(i, 1), v(i, 2)}; }, nf,
                 [&](std::size_t i) { return std::array<std::int64_t, 3>{f(i, 0), f(i, 1), f(i, 2)}; }, p);
             auto state = std::make_shared<MeshState<T>>();
+            // Into the buffers of the state before last when nobody held it any more: copying into memory
+            // already paged in, rather than fresh pages, was most of a Python refit of a large mesh.
+            state->mesh = std::move(spare_);
+            spare_ = {};
             state->mesh = old->mesh;
             state->face_count = nf;
             state->rebuilt_with = old->rebuilt_with;
@@ -185,6 +199,9 @@ public:
                 refit<T>(state->mesh, tris, p);
             }
             install(std::move(state));
+            // The old state's buffers are kept for the next refit if this was its last holder (no query,
+            // Scene or snapshot has it): a moving mesh keeps two sets of buffers, not one per frame.
+            if (old.use_count() == 1) spare_ = std::move(old->mesh);
         }
         if (!repair) return nb::none();
         static constexpr const char* actions[] = {"refit", "partial", "rebuild"};
@@ -276,7 +293,11 @@ public:
     nb::dict stats(bool overlap) {
         const std::shared_ptr<MeshState<T>> state = snapshot();
         const MeshBvh<T>& mesh = state->mesh;
-        const TreeMetrics& metrics = state->metrics;
+        TreeMetrics metrics;
+        {
+            nb::gil_scoped_release release;
+            metrics = state->tree_metrics(sah());
+        }
         if (overlap) {
             nb::gil_scoped_release release;
             std::lock_guard lock(state->epo_mutex);
@@ -451,7 +472,6 @@ private:
         return config;
     }
     void install(std::shared_ptr<MeshState<T>> state) {
-        state->metrics = compute_metrics(state->mesh.bvh, sah());
         if (!policy_) policy_.emplace(state->mesh, policy_config());  // the built tree is the reference
         std::lock_guard lock(*mutex_);
         state_ = std::move(state);
@@ -489,6 +509,10 @@ private:
     double build_ms_ = 0;
     std::size_t threads_ = 1;
     std::optional<UpdatePolicy<T>> policy_;  // guarded by writer_mutex_; made by the first update()
+    // Guarded by writer_mutex_: the triangles of the last refit, and the buffers of the tree before last (see
+    // move_vertices), reused frame after frame.
+    std::vector<Triangle<T>> scratch_triangles_;
+    MeshBvh<T> spare_;
     std::unique_ptr<std::mutex> mutex_ = std::make_unique<std::mutex>();
     std::unique_ptr<std::mutex> writer_mutex_ = std::make_unique<std::mutex>();
 };

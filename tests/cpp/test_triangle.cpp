@@ -76,7 +76,10 @@ void agree_with_moller_trumbore(double tol, std::uint32_t seed) {
         ASSERT_EQ(wt.has_value(), mt.hit) << "case " << i << " margin " << margin << " mt.t " << mt.t;
         if (!wt) continue;
         ++hits;
-        EXPECT_NEAR(double(wt->t), mt.t, tol * std::abs(mt.t) / mt.cos_angle) << "case " << i;
+        // t carries the rounding of coordinates as large as |o| and |target|, over the ray's length (whether the
+        // compiler fuses a multiply-add moves it by that much).
+        const double t_scale = (length(o) + length(target)) / length(target - o);
+        EXPECT_NEAR(double(wt->t), mt.t, tol * std::max(1.0, t_scale) * std::abs(mt.t) / mt.cos_angle) << "case " << i;
         EXPECT_NEAR(double(wt->u), mt.u, tol * std::max(1.0, cond)) << "case " << i << " cond " << cond;
         EXPECT_NEAR(double(wt->v), mt.v, tol * std::max(1.0, cond)) << "case " << i << " cond " << cond;
     }
