@@ -96,6 +96,25 @@ def test_update_with_ray_time_weighs_loss_against_rebuild():
             bvh.update(V, ray_ms=bad)
 
 
+def test_refits_reuse_buffers_only_when_nobody_holds_the_old_tree():
+    V, F = sphere()
+    bvh = boxwood.BVH(V, F)
+    scene = boxwood.Scene()
+    scene.add(bvh, np.eye(4)[:3])
+    scene.commit()  # the Scene keeps the tree it was given, whatever the BVH does next
+    rng = np.random.default_rng(4)
+    o, d = rng.uniform(-2, 2, (400, 3)), rng.normal(size=(400, 3))
+    original = boxwood.BVH(V, F).intersect(o, d)
+    for k in range(1, 6):  # several refits: from the third on, each writes into the buffers of the one before last
+        moved = V * (1 + 0.1 * k)
+        bvh.refit(moved)
+        expected = boxwood.BVH(moved, F).intersect(o, d)
+        got = bvh.intersect(o, d)
+        assert np.array_equal(got.prim_id, expected.prim_id) and np.allclose(got.t, expected.t, rtol=1e-5)
+        held = scene.intersect(o, d)
+        assert np.array_equal(held.prim_id, original.prim_id) and np.allclose(held.t, original.t, rtol=1e-5)
+
+
 def _overlap(alo, ahi, blo, bhi):
     return np.all((alo <= bhi) & (blo <= ahi), axis=-1)
 
