@@ -107,24 +107,34 @@ template <class T, class VertexAt, class FaceAt>
     return tris;
 }
 
+namespace detail {
+// What check_rays rejects, and its error.
+template <class T>
+[[nodiscard]] bool zero_direction(const Ray<T>& r) {
+    return r.dir.x == T(0) && r.dir.y == T(0) && r.dir.z == T(0);
+}
+template <class T>
+[[nodiscard]] bool bad_ray(const Ray<T>& r) {
+    return !is_finite(r.org) || !is_finite(r.dir) || zero_direction(r) || std::isnan(r.tmin) || std::isnan(r.tmax);
+}
+template <class T>
+[[noreturn]] void throw_bad_ray(std::size_t index, const Ray<T>& r) {
+    const std::string why = !is_finite(r.org)   ? "origin is not finite"
+                            : !is_finite(r.dir) ? "direction is not finite"
+                            : zero_direction(r) ? "direction has zero length"
+                                                : "tmin or tmax is NaN";
+    throw InputError("rays", index, "ray " + std::to_string(index) + ": " + why);
+}
+}  // namespace detail
+
 // Checks rays before a batch query: finite origin, finite non-zero direction, tmin and tmax not NaN.
 // "Non-zero" is per component, not |dir|^2 != 0: a tiny direction such as (1e-30, 0, 0) squares to 0 in
 // float yet works in every kernel. Rays are read by index (ray_at(i) -> Ray<T>), so a caller that reads them
 // in place from its own arrays checks them without gathering them first.
 template <class T, class GetRay>
 void check_rays(std::size_t count, GetRay&& ray_at, ThreadPool* pool = nullptr) {
-    auto is_zero = [](const Vec3<T>& d) { return d.x == T(0) && d.y == T(0) && d.z == T(0); };
-    const std::size_t bad = detail::first_bad(count, [&](std::size_t i) {
-        const Ray<T> r = ray_at(i);
-        return !is_finite(r.org) || !is_finite(r.dir) || is_zero(r.dir) || std::isnan(r.tmin) || std::isnan(r.tmax);
-    }, pool);
-    if (bad == InputError::npos) return;
-    const Ray<T> r = ray_at(bad);
-    std::string why = !is_finite(r.org)              ? "origin is not finite"
-                      : !is_finite(r.dir)            ? "direction is not finite"
-                      : is_zero(r.dir)               ? "direction has zero length"
-                                                     : "tmin or tmax is NaN";
-    throw InputError("rays", bad, "ray " + std::to_string(bad) + ": " + why);
+    const std::size_t bad = detail::first_bad(count, [&](std::size_t i) { return detail::bad_ray<T>(ray_at(i)); }, pool);
+    if (bad != InputError::npos) detail::throw_bad_ray<T>(bad, ray_at(bad));
 }
 
 // The same for a span of rays.

@@ -3,11 +3,15 @@
 // form of the same tree: what every query reads. Ray queries on a MeshBvh use the wide form when it is
 // there (the default for float) and the binary tree otherwise; the other queries (closest point, overlap,
 // collision...) read the binary tree.
+#include <atomic>
+#include <cstddef>
 #include <span>
+#include <stdexcept>
 #include <type_traits>
 #include <vector>
 
 #include "boxwood/build/builder.hpp"
+#include "boxwood/input.hpp"
 #include "boxwood/parallel/thread_pool.hpp"
 #include "boxwood/primitive/triangle.hpp"
 #include "boxwood/traverse/batch.hpp"
@@ -116,6 +120,79 @@ void occluded_batch(const MeshBvh<T>& mesh, std::span<const Ray<T>> rays, std::s
         if (!mesh.wide.empty()) return occluded_batch(mesh.wide, rays, result, pool, options, counters);
     }
     occluded_batch(mesh.bvh, std::span<const Triangle<T>>(mesh.triangles), rays, result, pool, options, counters);
+}
+
+namespace detail {
+// The loop of intersect_each / occluded_each: trace(ray, counters) for every good ray, write(i, ray, result);
+// the first bad ray's index is kept (the smallest, whatever the threads) and thrown after the batch.
+template <class T, class RayAt, class Trace, class Write>
+void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Write& write, ThreadPool* pool,
+              const BatchOptions& options, std::span<TraversalCounters> counters) {
+    if (!counters.empty() && counters.size() != count)
+        throw std::invalid_argument("counters must have one entry per ray");
+    std::atomic<std::size_t> first_bad{InputError::npos};
+    parallel_for(pool, 0, count, options.chunk, [&](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) {
+            const Ray<T> ray = ray_at(i);
+            if (bad_ray(ray)) {
+                std::size_t seen = first_bad.load(std::memory_order_relaxed);
+                while (i < seen && !first_bad.compare_exchange_weak(seen, i, std::memory_order_relaxed)) {}
+                continue;
+            }
+            TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
+            if (c) *c = {};
+            write(i, ray, trace(ray, c));
+        }
+    }, options.threads);
+    if (const std::size_t bad = first_bad.load(); bad != InputError::npos) throw_bad_ray<T>(bad, ray_at(bad));
+}
+}  // namespace detail
+
+// The batch form for rays that live in the caller's own arrays: ray_at(i) returns ray i (a Ray<T>), and
+// write(i, ray, hit) takes its closest hit, for i in [0, count), spread over the pool, with no gathered copy
+// of the rays or the hits and the kernel chosen once per batch. Each ray is checked as it is read (as
+// check_rays does, input.hpp): a bad ray is neither traced nor written, and after the batch InputError names
+// the first one (the others are all written). write is called concurrently, for different i.
+template <class T, class RayAt, class Write>
+void intersect_each(const MeshBvh<T>& mesh, std::size_t count, RayAt&& ray_at, Write&& write, ThreadPool* pool,
+                    const BatchOptions& options = {}, std::span<TraversalCounters> counters = {}) {
+    if constexpr (std::is_same_v<T, float>) {
+        if (!mesh.wide.empty()) {
+            const WideKernel<WideNode<8>> kernel = wide_kernel<WideNode<8>, false>();
+            const WideNode<8>* nodes = mesh.wide.nodes.data();
+            const TriangleBlock* blocks = mesh.wide.blocks.data();
+            return detail::each_ray<T>(count, ray_at, [&](const Ray<T>& ray, TraversalCounters* c) {
+                Hit<T> hit;
+                kernel(nodes, blocks, ray, hit, c);
+                return hit;
+            }, write, pool, options, counters);
+        }
+    }
+    const std::span<const Triangle<T>> tris(mesh.triangles);
+    detail::each_ray<T>(count, ray_at, [&](const Ray<T>& ray, TraversalCounters* c) {
+        return intersect(mesh.bvh, tris, ray, c);
+    }, write, pool, options, counters);
+}
+
+// The same for any hit: write(i, ray, occluded) with occluded a bool.
+template <class T, class RayAt, class Write>
+void occluded_each(const MeshBvh<T>& mesh, std::size_t count, RayAt&& ray_at, Write&& write, ThreadPool* pool,
+                   const BatchOptions& options = {}, std::span<TraversalCounters> counters = {}) {
+    if constexpr (std::is_same_v<T, float>) {
+        if (!mesh.wide.empty()) {
+            const WideKernel<WideNode<8>> kernel = wide_kernel<WideNode<8>, true>();
+            const WideNode<8>* nodes = mesh.wide.nodes.data();
+            const TriangleBlock* blocks = mesh.wide.blocks.data();
+            return detail::each_ray<T>(count, ray_at, [&](const Ray<T>& ray, TraversalCounters* c) {
+                Hit<T> unused;
+                return kernel(nodes, blocks, ray, unused, c);
+            }, write, pool, options, counters);
+        }
+    }
+    const std::span<const Triangle<T>> tris(mesh.triangles);
+    detail::each_ray<T>(count, ray_at, [&](const Ray<T>& ray, TraversalCounters* c) {
+        return occluded(mesh.bvh, tris, ray, c);
+    }, write, pool, options, counters);
 }
 
 }  // namespace boxwood

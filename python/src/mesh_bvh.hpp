@@ -236,37 +236,30 @@ public:
         const std::shared_ptr<MeshState<T>> state = snapshot();
         const MeshBvh<T>& mesh = state->mesh;
         nb::gil_scoped_release release;
-        check_rays<T>(n, rays, lease.get());
         const std::uint32_t* slot = nrm ? state->leaf_slots().data() : nullptr;
         constexpr T nan = std::numeric_limits<T>::quiet_NaN();
-        // Rays are read from the caller's arrays, traced (the 8-wide SIMD path for float) and written out in
-        // one pass, with no gathered copy of the rays or the hits (for cheap rays, such as camera rays that
-        // mostly miss, those copies cost as much as the tracing).
-        parallel_for(lease.get(), 0, n, options.chunk, [&](std::size_t b, std::size_t e) {
-            for (std::size_t i = b; i < e; ++i) {
-                const Ray<T> ray = rays(i);
-                TraversalCounters* ci = c.empty() ? nullptr : &c[i];
-                if (ci) *ci = {};
-                const Hit<T> h = boxwood::intersect(mesh, ray, ci);
-                t.data()[i] = h.t;
-                prim.data()[i] = h.found() ? std::int32_t(h.prim) : -1;
-                u.data()[i] = h.u;
-                v.data()[i] = h.v;
-                if (pts) {
-                    const Vec3<T> p = h.found() ? ray.org + ray.dir * h.t : Vec3<T>{nan};
-                    pts[3 * i] = p.x, pts[3 * i + 1] = p.y, pts[3 * i + 2] = p.z;
-                }
-                if (nrm) {
-                    Vec3<T> g{nan};
-                    if (h.found()) {
-                        const Triangle<T>& tri = mesh.triangles[slot[h.prim]];
-                        g = cross(tri.p1 - tri.p0, tri.p2 - tri.p0);
-                        g = g * (T(1) / std::sqrt(dot(g, g)));
-                    }
-                    nrm[3 * i] = g.x, nrm[3 * i + 1] = g.y, nrm[3 * i + 2] = g.z;
-                }
+        // Rays are read from the caller's arrays, checked, traced (the 8-wide SIMD kernel for float, chosen once)
+        // and written out in one pass, with no gathered copy of the rays or the hits (for cheap rays, such as
+        // camera rays that mostly miss, those copies and a separate checking pass are a visible share).
+        intersect_each<T>(mesh, n, rays, [&](std::size_t i, const Ray<T>& ray, const Hit<T>& h) {
+            t.data()[i] = h.t;
+            prim.data()[i] = h.found() ? std::int32_t(h.prim) : -1;
+            u.data()[i] = h.u;
+            v.data()[i] = h.v;
+            if (pts) {
+                const Vec3<T> p = h.found() ? ray.org + ray.dir * h.t : Vec3<T>{nan};
+                pts[3 * i] = p.x, pts[3 * i + 1] = p.y, pts[3 * i + 2] = p.z;
             }
-        }, options.threads);
+            if (nrm) {
+                Vec3<T> g{nan};
+                if (h.found()) {
+                    const Triangle<T>& tri = mesh.triangles[slot[h.prim]];
+                    g = cross(tri.p1 - tri.p0, tri.p2 - tri.p0);
+                    g = g * (T(1) / std::sqrt(dot(g, g)));
+                }
+                nrm[3 * i] = g.x, nrm[3 * i + 1] = g.y, nrm[3 * i + 2] = g.z;
+            }
+        }, lease.get(), options, c);
     }
 
     void occluded(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin, const AnyArray& tmax,
@@ -280,14 +273,8 @@ public:
         const std::shared_ptr<MeshState<T>> state = snapshot();
         const MeshBvh<T>& mesh = state->mesh;
         nb::gil_scoped_release release;
-        check_rays<T>(n, rays, lease.get());
-        parallel_for(lease.get(), 0, n, options.chunk, [&](std::size_t b, std::size_t e) {
-            for (std::size_t i = b; i < e; ++i) {
-                TraversalCounters* ci = c.empty() ? nullptr : &c[i];
-                if (ci) *ci = {};
-                out.data()[i] = boxwood::occluded(mesh, rays(i), ci);
-            }
-        }, options.threads);
+        occluded_each<T>(mesh, n, rays, [&](std::size_t i, const Ray<T>&, bool o) { out.data()[i] = o; }, lease.get(),
+                         options, c);
     }
 
     nb::dict stats(bool overlap) {

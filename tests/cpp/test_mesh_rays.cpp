@@ -2,6 +2,9 @@
 // tree through every change (refit, update, load), and the binary tree for double or when turned off.
 #include <gtest/gtest.h>
 
+#include <cstring>
+#include <limits>
+#include <string>
 #include <random>
 #include <span>
 #include <vector>
@@ -80,6 +83,81 @@ TEST(MeshRays, FloatMeshesTraceThroughTheWideForm) {
     const MeshBvh<float> binary = build_mesh_bvh<float>(tris, off);
     EXPECT_TRUE(binary.wide.empty());
     expect_rays_match(binary, tris, 1, "binary");
+}
+
+// intersect_each / occluded_each (rays read and hits written by the caller's functions) give the batch's hits
+// and counters, on the wide form (float) and the binary tree (double, or float with the wide form off), and
+// name the first bad ray after writing every good one.
+template <class T>
+bool same_hit(const Hit<T>& a, const Hit<T>& b) {  // field by field: a double Hit has padding
+    return std::memcmp(&a.t, &b.t, sizeof(T)) == 0 && a.prim == b.prim && std::memcmp(&a.u, &b.u, sizeof(T)) == 0 &&
+           std::memcmp(&a.v, &b.v, sizeof(T)) == 0;
+}
+
+template <class T>
+void expect_each_equals_batch(const MeshBvh<T>& mesh, ThreadPool* pool, const char* what) {
+    const auto fr = random_rays(3000, 21, 100.0f);
+    std::vector<Ray<T>> rays(fr.size());
+    for (std::size_t i = 0; i < fr.size(); ++i)
+        rays[i] = {{T(fr[i].org.x), T(fr[i].org.y), T(fr[i].org.z)}, T(fr[i].tmin),
+                   {T(fr[i].dir.x), T(fr[i].dir.y), T(fr[i].dir.z)}, T(fr[i].tmax)};
+    const std::size_t n = rays.size();
+    std::vector<Hit<T>> batch(n), each(n);
+    std::vector<TraversalCounters> cb(n), ce(n);
+    std::vector<char> ob(n), oe(n, 2);
+    intersect_batch<T>(mesh, rays, batch, pool, {}, cb);
+    occluded_batch<T>(mesh, rays, std::span<bool>(reinterpret_cast<bool*>(ob.data()), n), pool);
+    auto ray_at = [&](std::size_t i) { return rays[i]; };
+    intersect_each<T>(mesh, n, ray_at, [&](std::size_t i, const Ray<T>&, const Hit<T>& h) { each[i] = h; }, pool, {}, ce);
+    occluded_each<T>(mesh, n, ray_at, [&](std::size_t i, const Ray<T>&, bool o) { oe[i] = char(o); }, pool);
+    std::size_t found = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+        ASSERT_TRUE(same_hit(batch[i], each[i])) << what << " ray " << i;
+        ASSERT_EQ(cb[i].nodes_visited, ce[i].nodes_visited) << what << " ray " << i;
+        ASSERT_EQ(cb[i].prims_tested, ce[i].prims_tested) << what << " ray " << i;
+        ASSERT_EQ(ob[i], oe[i]) << what << " ray " << i;
+        found += batch[i].found();
+    }
+    EXPECT_GT(found, 10u) << what;
+    // Two bad rays: the smaller index is named; every good ray is still written, the bad ones are not.
+    rays[2500].org.x = std::numeric_limits<T>::quiet_NaN();
+    rays[700].dir = Vec3<T>(T(0));
+    std::vector<Hit<T>> out(n);
+    std::vector<char> written(n, 0);
+    try {
+        intersect_each<T>(mesh, n, ray_at, [&](std::size_t i, const Ray<T>&, const Hit<T>& h) {
+            out[i] = h;
+            written[i] = 1;
+        }, pool);
+        FAIL() << what << ": no error";
+    } catch (const InputError& e) {
+        EXPECT_EQ(e.index(), 700u) << what;
+        EXPECT_NE(std::string(e.what()).find("ray 700: direction has zero length"), std::string::npos) << e.what();
+    }
+    for (std::size_t i = 0; i < n; ++i) {
+        ASSERT_EQ(written[i], i != 700 && i != 2500) << what << " ray " << i;
+        if (written[i]) ASSERT_TRUE(same_hit(batch[i], out[i])) << what << " ray " << i;
+    }
+}
+
+TEST(MeshRays, EachEqualsBatch) {
+    const auto tris = make_soup(5000, 17);
+    ThreadPool pool(3);
+    const MeshBvh<float> wide = build_mesh_bvh<float>(tris);
+    ASSERT_FALSE(wide.wide.empty());
+    BuildRecipe<float> no_wide;
+    no_wide.wide = false;
+    const MeshBvh<float> binary = build_mesh_bvh<float>(tris, no_wide);
+    ASSERT_TRUE(binary.wide.empty());
+    std::vector<Triangle<double>> dt(tris.size());
+    auto d = [](const Vec3<float>& p) { return Vec3<double>{p.x, p.y, p.z}; };
+    for (std::size_t i = 0; i < tris.size(); ++i) dt[i] = {d(tris[i].p0), d(tris[i].p1), d(tris[i].p2)};
+    const MeshBvh<double> dmesh = build_mesh_bvh<double>(dt);
+    for (ThreadPool* p : {static_cast<ThreadPool*>(nullptr), &pool}) {
+        expect_each_equals_batch<float>(wide, p, "float, wide");
+        expect_each_equals_batch<float>(binary, p, "float, binary");
+        expect_each_equals_batch<double>(dmesh, p, "double");
+    }
 }
 
 TEST(MeshRays, DoubleMeshesUseTheBinaryTree) {
