@@ -36,6 +36,15 @@ struct IndexedMesh {
     }
 };
 
+// Under a sanitizer (10-30x slower) the brute-force-heavy tests trace fewer rays: sanitized_scale(n) is n in
+// an ordinary build and about a quarter of it under ASan or TSan.
+#if defined(__SANITIZE_ADDRESS__) || defined(__SANITIZE_THREAD__)
+inline constexpr bool sanitized_build = true;
+#else
+inline constexpr bool sanitized_build = false;
+#endif
+[[nodiscard]] constexpr std::size_t sanitized_scale(std::size_t n) { return sanitized_build ? (n + 3) / 4 : n; }
+
 inline std::filesystem::path scenes_dir() {
     if (const char* env = std::getenv("BOXWOOD_SCENES")) return env;
     return std::filesystem::path(BOXWOOD_SOURCE_DIR) / ".." / "shared" / "scenes";

@@ -36,7 +36,7 @@ std::vector<Ray<float>> random_rays(std::size_t n, std::uint32_t seed, float ext
 // over the caller-order triangles.
 void expect_rays_match(const MeshBvh<float>& mesh, std::span<const Triangle<float>> caller, std::uint32_t seed,
                        const char* what) {
-    const auto rays = random_rays(1500, seed, 100.0f);
+    const auto rays = random_rays(sanitized_scale(1500), seed, 100.0f);
     ThreadPool pool(2);
     std::vector<Hit<float>> hits(rays.size());
     std::vector<char> occ(rays.size());

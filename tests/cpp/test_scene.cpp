@@ -109,7 +109,7 @@ Triangle<double> world_triangle(const Fixture& f, std::uint32_t id, std::uint32_
 TEST(Scene, IntersectEqualsBruteForceOverInstances) {
     for (const bool affine : {false, true}) {
         Fixture f = make_fixture(7, 12, affine);
-        const auto rays = scene_rays(11, 3000);
+        const auto rays = scene_rays(11, sanitized_scale(3000));
         std::size_t hits = 0;
         for (const std::uint32_t mask : {Scene<float>::all_masks, 1u}) {
             for (const Ray<float>& ray : rays) {
