@@ -148,6 +148,32 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Write& write, Thr
 }
 }  // namespace detail
 
+namespace detail {
+// intersect_each (AnyHit false: a Hit per ray) and occluded_each (true: a bool), with the kernel chosen once.
+template <bool AnyHit, class T, class RayAt, class Write>
+void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write& write, ThreadPool* pool,
+                const BatchOptions& options, std::span<TraversalCounters> counters) {
+    if constexpr (std::is_same_v<T, float>) {
+        if (!mesh.wide.empty()) {
+            const WideKernel<WideNode<8>> kernel = wide_kernel<WideNode<8>, AnyHit>();
+            const WideNode<8>* nodes = mesh.wide.nodes.data();
+            const TriangleBlock* blocks = mesh.wide.blocks.data();
+            return each_ray<T>(count, ray_at, [&](const Ray<T>& ray, TraversalCounters* c) {
+                Hit<T> hit;
+                const bool any = kernel(nodes, blocks, ray, hit, c);
+                if constexpr (AnyHit) return any;
+                else return hit;
+            }, write, pool, options, counters);
+        }
+    }
+    const std::span<const Triangle<T>> tris(mesh.triangles);
+    each_ray<T>(count, ray_at, [&](const Ray<T>& ray, TraversalCounters* c) {
+        if constexpr (AnyHit) return occluded(mesh.bvh, tris, ray, c);
+        else return intersect(mesh.bvh, tris, ray, c);
+    }, write, pool, options, counters);
+}
+}  // namespace detail
+
 // The batch form for rays that live in the caller's own arrays: ray_at(i) returns ray i (a Ray<T>), and
 // write(i, ray, hit) takes its closest hit, for i in [0, count), spread over the pool, with no gathered copy
 // of the rays or the hits and the kernel chosen once per batch. Each ray is checked as it is read (as
@@ -156,43 +182,14 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Write& write, Thr
 template <class T, class RayAt, class Write>
 void intersect_each(const MeshBvh<T>& mesh, std::size_t count, RayAt&& ray_at, Write&& write, ThreadPool* pool,
                     const BatchOptions& options = {}, std::span<TraversalCounters> counters = {}) {
-    if constexpr (std::is_same_v<T, float>) {
-        if (!mesh.wide.empty()) {
-            const WideKernel<WideNode<8>> kernel = wide_kernel<WideNode<8>, false>();
-            const WideNode<8>* nodes = mesh.wide.nodes.data();
-            const TriangleBlock* blocks = mesh.wide.blocks.data();
-            return detail::each_ray<T>(count, ray_at, [&](const Ray<T>& ray, TraversalCounters* c) {
-                Hit<T> hit;
-                kernel(nodes, blocks, ray, hit, c);
-                return hit;
-            }, write, pool, options, counters);
-        }
-    }
-    const std::span<const Triangle<T>> tris(mesh.triangles);
-    detail::each_ray<T>(count, ray_at, [&](const Ray<T>& ray, TraversalCounters* c) {
-        return intersect(mesh.bvh, tris, ray, c);
-    }, write, pool, options, counters);
+    detail::trace_each<false>(mesh, count, ray_at, write, pool, options, counters);
 }
 
 // The same for any hit: write(i, ray, occluded) with occluded a bool.
 template <class T, class RayAt, class Write>
 void occluded_each(const MeshBvh<T>& mesh, std::size_t count, RayAt&& ray_at, Write&& write, ThreadPool* pool,
                    const BatchOptions& options = {}, std::span<TraversalCounters> counters = {}) {
-    if constexpr (std::is_same_v<T, float>) {
-        if (!mesh.wide.empty()) {
-            const WideKernel<WideNode<8>> kernel = wide_kernel<WideNode<8>, true>();
-            const WideNode<8>* nodes = mesh.wide.nodes.data();
-            const TriangleBlock* blocks = mesh.wide.blocks.data();
-            return detail::each_ray<T>(count, ray_at, [&](const Ray<T>& ray, TraversalCounters* c) {
-                Hit<T> unused;
-                return kernel(nodes, blocks, ray, unused, c);
-            }, write, pool, options, counters);
-        }
-    }
-    const std::span<const Triangle<T>> tris(mesh.triangles);
-    detail::each_ray<T>(count, ray_at, [&](const Ray<T>& ray, TraversalCounters* c) {
-        return occluded(mesh.bvh, tris, ray, c);
-    }, write, pool, options, counters);
+    detail::trace_each<true>(mesh, count, ray_at, write, pool, options, counters);
 }
 
 }  // namespace boxwood
