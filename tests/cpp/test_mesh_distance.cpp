@@ -159,6 +159,82 @@ TYPED_TEST(MeshDistanceTest, DegenerateCases) {
     EXPECT_THROW((void)mesh_distance(m1, m1, singular), std::invalid_argument);
 }
 
+// Far apart next to their size: the view-frame bounds (distance.hpp) do the pruning. Rigid placements at
+// several rotations, and non-rigid ones (anisotropic scale, shear, mirror), all against brute force, with and
+// without a pool (same distance and same pair).
+TYPED_TEST(MeshDistanceTest, FarApartRotationsMatchBruteForce) {
+    using T = TypeParam;
+    const auto bunny = load_shared("bunny");
+    if (!bunny) GTEST_SKIP() << "bunny.ply not found";
+    const auto all = as_scalar<T>(bunny->triangles());
+    std::vector<Triangle<T>> sub;
+    for (std::size_t i = 0; i < all.size(); i += 25) sub.push_back(all[i]);
+    const T diag = T(diagonal(sub));
+    Aabb<T> box;
+    for (const auto& t : sub) box.extend(t.bounds());
+    const Vec3<T> c = box.center();
+    const MeshBvh<T> m = build_mesh_bvh<T>(sub);
+    ThreadPool pool(3);
+    int k = 0;
+    for (T angle : {T(0), T(0.5), T(1.3), T(2.9)})
+        for (T offset : {T(0.8), T(1.2), T(3)}) {
+            const Vec3<T> axis = normalize(Vec3<T>{T(0.3) * T(k % 3), T(1), T(0.2) * T(k % 2)});
+            Transform<T> t = Transform<T>::rigid(axis, angle, {});
+            const Vec3<T> dir = normalize(Vec3<T>{T(1), T(0.3) * T(k % 2), T(-0.2) * T(k % 3)});
+            t.translation = c - t.apply_direction(c) + dir * (offset * diag);
+            ++k;
+            check_pair(sub, sub, t, &pool);
+            const MeshDistance<T> one = mesh_distance(m, m, t), many = mesh_distance(m, m, t, {}, &pool);
+            EXPECT_EQ(one.prim_a, many.prim_a);
+            EXPECT_EQ(one.prim_b, many.prim_b);
+            EXPECT_GT(one.distance, T(0));
+        }
+    // Non-rigid: the view frame is orthonormal in a's frame, so its bounds hold for any affine placement.
+    for (int variant = 0; variant < 3; ++variant) {
+        Transform<T> t = Transform<T>::rigid(normalize(Vec3<T>{1, 2, 3}), T(0.9), {});
+        if (variant == 0) t.rows[0] = t.rows[0] * T(2.5), t.rows[2] = t.rows[2] * T(0.3);
+        if (variant == 1) t.rows[1] = t.rows[1] + t.rows[0] * T(0.8);
+        if (variant == 2) t.rows[2] = -t.rows[2];
+        t.translation = c - t.apply_direction(c) + Vec3<T>{T(1.5) * diag, T(0.2) * diag, 0};
+        check_pair(sub, sub, t, &pool);
+    }
+}
+
+// Many pairs at exactly the same distance (two parallel grids): the smallest (prim_a, prim_b) among the pairs
+// whose triangle_distance equals the reported one, whatever the threads.
+TYPED_TEST(MeshDistanceTest, FarApartTiesPickSmallestPair) {
+    using T = TypeParam;
+    std::vector<Triangle<T>> grid;
+    for (int y = 0; y < 12; ++y)
+        for (int x = 0; x < 12; ++x) {
+            const T x0 = T(x), y0 = T(y);
+            grid.push_back({{x0, y0, 0}, {x0 + 1, y0, 0}, {x0, y0 + 1, 0}});
+            grid.push_back({{x0 + 1, y0, 0}, {x0 + 1, y0 + 1, 0}, {x0, y0 + 1, 0}});
+        }
+    const MeshBvh<T> m = build_mesh_bvh<T>(grid);
+    ThreadPool pool(4);
+    for (T gap : {T(3), T(40)}) {
+        Transform<T> t;
+        t.translation = {T(0.25), T(0.5), gap};
+        const MeshDistance<T> got = mesh_distance(m, m, t), threaded = mesh_distance(m, m, t, {}, &pool);
+        std::uint32_t ia = invalid_id, ib = invalid_id;
+        T best = std::numeric_limits<T>::infinity();
+        for (std::uint32_t i = 0; i < grid.size(); ++i)
+            for (std::uint32_t j = 0; j < grid.size(); ++j) {
+                const Triangle<T>& tb = grid[j];
+                const T d2 = triangle_distance(grid[i], Triangle<T>{t.apply_point(tb.p0), t.apply_point(tb.p1), t.apply_point(tb.p2)})
+                                 .distance_squared;
+                if (d2 < best) best = d2, ia = i, ib = j;  // first in (i, j) order among equals
+            }
+        EXPECT_EQ(got.distance, std::sqrt(best));
+        EXPECT_EQ(got.prim_a, ia);
+        EXPECT_EQ(got.prim_b, ib);
+        EXPECT_EQ(threaded.distance, got.distance);
+        EXPECT_EQ(threaded.prim_a, ia);
+        EXPECT_EQ(threaded.prim_b, ib);
+    }
+}
+
 TEST(MeshDistanceThreads, ConcurrentQueriesAgree) {
     const auto a = make_sphere(4, {0, 0, 0}, 1).triangles(), b = make_sphere(3, {0, 0, 0}, 0.5f).triangles();
     const MeshBvh<float> ma = build_mesh_bvh<float>(a), mb = build_mesh_bvh<float>(b);
