@@ -52,7 +52,7 @@ void expect_rays_match(const MeshBvh<float>& mesh, std::span<const Triangle<floa
         ASSERT_EQ(bool(occ[i]), single.found()) << what;
         found += single.found();
     }
-    EXPECT_GT(found, 10u) << what;  // the checks above ran on hits, not only misses
+    EXPECT_GT(found, rays.size() / 150) << what;  // the checks above ran on hits, not only misses
 }
 
 std::vector<Triangle<float>> moved(std::vector<Triangle<float>> tris, std::uint32_t seed, float amount) {
@@ -136,7 +136,9 @@ void expect_each_equals_batch(const MeshBvh<T>& mesh, ThreadPool* pool, const ch
     }
     for (std::size_t i = 0; i < n; ++i) {
         ASSERT_EQ(written[i], i != 700 && i != 2500) << what << " ray " << i;
-        if (written[i]) ASSERT_TRUE(same_hit(batch[i], out[i])) << what << " ray " << i;
+        if (written[i]) {
+            ASSERT_TRUE(same_hit(batch[i], out[i])) << what << " ray " << i;
+        }
     }
 }
 

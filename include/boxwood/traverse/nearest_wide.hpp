@@ -170,7 +170,9 @@ BOXWOOD_TARGET_AVX2 inline void block_distances(const TriangleBlock& b, const Po
 // |ap|^2 L^2 / denom; the slack is 2^-40 times that, a margin of 2^10.
 BOXWOOD_TARGET_AVX2 inline void block_estimates(const TriangleBlock& b, const Point& q, double* d2, double* slack) {
     auto load = [&](int k, int a) BOXWOOD_TARGET_AVX2 { return _mm256_cvtps_pd(_mm_load_ps(b.p[k][a])); };
-    auto dot3 = [](const __m256d* x, const __m256d* y) BOXWOOD_TARGET_AVX2 {
+    // The helper lambdas capture by reference (nothing they use) so that they have no conversion to a plain
+    // function pointer, which would lack the target attribute (-Wpsabi without -mavx).
+    auto dot3 = [&](const __m256d* x, const __m256d* y) BOXWOOD_TARGET_AVX2 {
         return _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(x[0], y[0]), _mm256_mul_pd(x[1], y[1])), _mm256_mul_pd(x[2], y[2]));
     };
     const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0);
@@ -190,9 +192,9 @@ BOXWOOD_TARGET_AVX2 inline void block_estimates(const TriangleBlock& b, const Po
     const __m256d vc = _mm256_sub_pd(_mm256_mul_pd(d1, d4), _mm256_mul_pd(d3, d2_));
     const __m256d vb = _mm256_sub_pd(_mm256_mul_pd(d5, d2_), _mm256_mul_pd(d1, d6));
     const __m256d va = _mm256_sub_pd(_mm256_mul_pd(d3, d6), _mm256_mul_pd(d5, d4));
-    auto le = [](__m256d x, __m256d y) BOXWOOD_TARGET_AVX2 { return _mm256_cmp_pd(x, y, _CMP_LE_OQ); };
-    auto gt = [](__m256d x, __m256d y) BOXWOOD_TARGET_AVX2 { return _mm256_cmp_pd(x, y, _CMP_GT_OQ); };
-    auto both = [](__m256d x, __m256d y) BOXWOOD_TARGET_AVX2 { return _mm256_and_pd(x, y); };
+    auto le = [&](__m256d x, __m256d y) BOXWOOD_TARGET_AVX2 { return _mm256_cmp_pd(x, y, _CMP_LE_OQ); };
+    auto gt = [&](__m256d x, __m256d y) BOXWOOD_TARGET_AVX2 { return _mm256_cmp_pd(x, y, _CMP_GT_OQ); };
+    auto both = [&](__m256d x, __m256d y) BOXWOOD_TARGET_AVX2 { return _mm256_and_pd(x, y); };
     // Regions in the exact test's order of priority: A, B, AB, C, AC, BC, then the face.
     const __m256d in_a = both(le(d1, zero), le(d2_, zero));
     const __m256d in_b = both(le(zero, d3), le(d4, d3));
