@@ -126,11 +126,12 @@ void refit_wide(WideMeshBvh<WideNode<N>>& bvh, std::span<const Triangle<float>> 
                     const std::uint32_t first = block.prim[0];
                     for (std::size_t lane = 0; lane < TriangleBlock::lanes; ++lane) {
                         const std::uint32_t id = block.prim[lane];
+                        // Points only: the ids stay, and the prefetch above reads other blocks' ids from other threads.
                         if (id != invalid_id) {
-                            block.set(lane, tris[id], id);
+                            block.set_points(lane, tris[id]);
                             box.extend(tris[id].bounds());
                         } else {
-                            block.set(lane, {tris[first].p0, tris[first].p0, tris[first].p0}, invalid_id);  // padding point
+                            block.set_points(lane, {tris[first].p0, tris[first].p0, tris[first].p0});  // padding point
                         }
                     }
                 }

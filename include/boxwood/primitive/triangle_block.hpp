@@ -40,10 +40,14 @@ struct alignas(16) TriangleBlock {
         return {vertex(0), vertex(1), vertex(2)};
     }
     void set(std::size_t lane, const Triangle<float>& tri, std::uint32_t id) {
+        set_points(lane, tri);
+        prim[lane] = id;
+    }
+    // The lane's vertices only (a refit: the ids stay, and other threads may be reading them).
+    void set_points(std::size_t lane, const Triangle<float>& tri) {
         const Vec3<float>* v[3] = {&tri.p0, &tri.p1, &tri.p2};
         for (std::size_t k = 0; k < 3; ++k)
             for (std::size_t a = 0; a < 3; ++a) p[k][a][lane] = (*v[k])[a];
-        prim[lane] = id;
     }
     [[nodiscard]] std::uint32_t count() const {
         std::uint32_t n = 0;
