@@ -119,13 +119,19 @@ TYPED_TEST(MeshDistanceTest, SoupsAndAffinePlacements) {
     }
 }
 
+// Every n-th triangle: a shared mesh small enough for the brute force.
+template <class T>
+std::vector<Triangle<T>> every_nth(const std::vector<Triangle<T>>& all, std::size_t n) {
+    std::vector<Triangle<T>> out;
+    for (std::size_t i = 0; i < all.size(); i += n) out.push_back(all[i]);
+    return out;
+}
+
 TYPED_TEST(MeshDistanceTest, SharedMeshSubsample) {
     using T = TypeParam;
     const auto bunny = load_shared("bunny");
     if (!bunny) GTEST_SKIP() << "bunny.ply not found";
-    const auto all = as_scalar<T>(bunny->triangles());
-    std::vector<Triangle<T>> sub;
-    for (std::size_t i = 0; i < all.size(); i += 30) sub.push_back(all[i]);
+    const auto sub = every_nth(as_scalar<T>(bunny->triangles()), 30);
     ThreadPool pool(4);
     for (T dx : {T(0.05), T(0.2)}) {
         const Transform<T> m = Transform<T>::rigid(normalize(Vec3<T>{0, 1, 0}), T(2), {dx, 0, 0});
@@ -166,9 +172,7 @@ TYPED_TEST(MeshDistanceTest, FarApartRotationsMatchBruteForce) {
     using T = TypeParam;
     const auto bunny = load_shared("bunny");
     if (!bunny) GTEST_SKIP() << "bunny.ply not found";
-    const auto all = as_scalar<T>(bunny->triangles());
-    std::vector<Triangle<T>> sub;
-    for (std::size_t i = 0; i < all.size(); i += 25) sub.push_back(all[i]);
+    const auto sub = every_nth(as_scalar<T>(bunny->triangles()), 25);
     const T diag = T(diagonal(sub));
     Aabb<T> box;
     for (const auto& t : sub) box.extend(t.bounds());

@@ -238,24 +238,18 @@ private:
     // The box in the view frame of a leaf's vertices, b's placed in a's frame (b's through the composed map
     // view x b_to_a), widened by the rounding allowance.
     [[nodiscard]] Aabb<T> leaf_view_box(const Task& task, bool of_b, const BinaryNode<T>& n) const {
-        Aabb<T> box;
-        if (!of_b) {
+        auto box_of = [&](const std::vector<Triangle<T>>& tris, auto&& to_view) {
+            Aabb<T> box;
             for (std::uint32_t k = n.index; k < n.index + n.prim_count; ++k) {
-                const Triangle<T>& t = a_.triangles[k];
-                box.extend(task.to_view(t.p0));
-                box.extend(task.to_view(t.p1));
-                box.extend(task.to_view(t.p2));
+                box.extend(to_view(tris[k].p0));
+                box.extend(to_view(tris[k].p1));
+                box.extend(to_view(tris[k].p2));
             }
-            return widen(box, pad_a_);
-        }
+            return box;
+        };
+        if (!of_b) return widen(box_of(a_.triangles, [&](const Vec3<T>& p) { return task.to_view(p); }), pad_a_);
         const Transform<T>& m = task.view_of_b;
-        for (std::uint32_t k = n.index; k < n.index + n.prim_count; ++k) {
-            const Triangle<T>& t = b_.triangles[k];
-            box.extend(m.apply_point(t.p0));
-            box.extend(m.apply_point(t.p1));
-            box.extend(m.apply_point(t.p2));
-        }
-        return widen(box, pad_b_);
+        return widen(box_of(b_.triangles, [&](const Vec3<T>& p) { return m.apply_point(p); }), pad_b_);
     }
     // Rounding allowances of the view-frame boxes, taken once per mesh (ulps of the scene's size). A view
     // coordinate of a point p of a's frame is a 3-term dot product with a unit vector: off by < 3.1 ulps of
