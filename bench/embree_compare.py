@@ -153,10 +153,12 @@ def _f(x, digits: int = 2) -> str:
 
 def tables(reports: list[dict]) -> str:
     """Markdown: ray rates, build times, Embree's scene builds, and the binary builder comparison."""
-    lines = ["### Mrays/s (boxwood default path (8-wide SIMD) vs Embree rtcIntersect1/rtcOccluded1; Embree16 = rtcIntersect16)", "",
-             "| mesh | tris | workload | rays | threads | boxwood closest | Embree closest | ratio | Embree16 | ratio16 "
-             "| boxwood any | Embree any | ratio | ties | disagree |",
-             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["### Mrays/s (boxwood: `intersect` per ray (8-wide SIMD) and the batch entry point (packets of 8 coherent "
+             "rays); Embree: rtcIntersect1/rtcOccluded1 per ray and rtcIntersect16/rtcOccluded16)", "",
+             "| mesh | tris | workload | rays | threads | boxwood closest | Embree closest | ratio | boxwood batch "
+             "| Embree16 | batch / Embree | batch / Embree16 | boxwood any | Embree any | ratio | boxwood batch any "
+             "| Embree16 any | batch / Embree | batch / Embree16 | ties | disagree |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in reports:
         for w in r["workloads"]:
             g = w["agreement"]
@@ -164,18 +166,20 @@ def tables(reports: list[dict]) -> str:
                 c, a = w["closest"][threads], w["any"][threads]
                 lines.append(f"| {r['mesh']} | {r['triangles']:.0f} | {w['name']} | {w['rays']:.0f} "
                              f"| {r['threads'][threads]:.0f} | {_f(c['boxwood'])} | {_f(c['embree'])} "
-                             f"| {_f(c['ratio'])} | {_f(c['embree16'])} | {_f(c['ratio16'])} | {_f(a['boxwood'])} "
-                             f"| {_f(a['embree'])} | {_f(a['ratio'])} | {g['ties']:.0f} "
+                             f"| {_f(c['ratio'])} | {_f(c.get('batch'))} | {_f(c['embree16'])} "
+                             f"| {_f(c.get('batch_ratio'))} | {_f(c.get('batch_ratio16'))} | {_f(a['boxwood'])} "
+                             f"| {_f(a['embree'])} | {_f(a['ratio'])} | {_f(a.get('batch'))} | {_f(a['embree16'])} "
+                             f"| {_f(a.get('batch_ratio'))} | {_f(a.get('batch_ratio16'))} | {g['ties']:.0f} "
                              f"| {g['disagree_rate']:.1e} |")
     if any("python" in r for r in reports):
         lines += ["", "### Python call overhead (closest hit, the same rays: `bvh.intersect` against the C++ "
-                  "`intersect_batch` of the same run)", "",
+                  "batch entry point `intersect_each` of the same run)", "",
                   "| mesh | workload | rays | threads | C++ Mrays/s | Python Mrays/s | Python / C++ |",
                   "|---|---|---:|---:|---:|---:|---:|"]
         for r in reports:
             for w in r["workloads"]:
                 for threads in ("1", "all"):
-                    cpp, py = w["closest"][threads]["boxwood"], r.get("python", {}).get(w["name"], {}).get(threads)
+                    cpp, py = w["closest"][threads].get("batch"), r.get("python", {}).get(w["name"], {}).get(threads)
                     rel = py / cpp if (py and cpp) else None
                     lines.append(f"| {r['mesh']} | {w['name']} | {w['rays']:.0f} | {r['threads'][threads]:.0f} "
                                  f"| {_f(cpp)} | {_f(py)} | {_f(rel)} |")

@@ -189,6 +189,30 @@ void trace_boxwood(const BoxwoodScene& scene, Query query, std::span<const Ray<f
     }
 }
 
+// The batch entry point (intersect_each / occluded_each, one thread: the caller's partition is the harness's),
+// which traces groups of eight coherent rays as packets (traverse/packet.hpp) and the others alone.
+void trace_boxwood_batch(const BoxwoodScene& scene, Query query, std::span<const Ray<float>> rays, std::size_t begin,
+                         std::size_t end, Results& out) {
+    // Groups of eight start at multiples of eight whatever the thread partition, so that the results (the prim
+    // of an exact tie) do not depend on the thread count.
+    if (const std::size_t aligned = std::min(end, (begin + 7) / 8 * 8); aligned != begin && aligned != end) {
+        trace_boxwood_batch(scene, query, rays, begin, aligned, out);
+        begin = aligned;
+    }
+    const boxwood::BatchOptions one{.threads = 1};
+    auto ray_at = [&](std::size_t i) { return rays[begin + i]; };
+    if (query == Query::closest) {
+        boxwood::intersect_each(scene, end - begin, ray_at, [&](std::size_t i, const Ray<float>&, const boxwood::Hit<float>& hit) {
+            out.t[begin + i] = hit.t;
+            out.prim[begin + i] = hit.prim;
+        }, nullptr, one);
+    } else {
+        boxwood::occluded_each(scene, end - begin, ray_at, [&](std::size_t i, const Ray<float>&, bool o) {
+            out.occluded[begin + i] = o;
+        }, nullptr, one);
+    }
+}
+
 // A tree from any builder as a BoxwoodScene: triangles stored in its leaf order, as build_mesh_bvh does.
 BoxwoodScene scene_of(boxwood::BinaryBvh<float> bvh, std::span<const boxwood::Triangle<float>> tris,
                       boxwood::ThreadPool* pool) {
@@ -598,6 +622,7 @@ int run(const Options& opt) {
         {"boxwood", [&](Query q, auto rays, std::size_t b, std::size_t e, Results& o) { trace_boxwood(boxwood_scene, q, rays, b, e, o); }},
         {"embree", [&](Query q, auto rays, std::size_t b, std::size_t e, Results& o) { trace_embree1(embree_scene.get(), q, rays, b, e, o); }},
         {"embree16", [&](Query q, auto rays, std::size_t b, std::size_t e, Results& o) { trace_embree16(embree_scene.get(), q, rays, b, e, o); }},
+        {"boxwood_batch", [&](Query q, auto rays, std::size_t b, std::size_t e, Results& o) { trace_boxwood_batch(boxwood_scene, q, rays, b, e, o); }},
     };
 
     std::vector<std::string> workload_json;
@@ -614,11 +639,12 @@ int run(const Options& opt) {
         }
         const Agreement g1 = compare(reference[0], reference[1], true);
         const Agreement g16 = compare(reference[0], reference[2], true);
+        const Agreement gb = compare(reference[0], reference[3], true);
         // boxwood's own any-hit must say what its closest hit says (the rays' intervals are the same).
         std::size_t inconsistent = 0;
         for (std::size_t i = 0; i < rays.size(); ++i)
             inconsistent += reference[0].occluded[i] != (reference[0].prim[i] != boxwood::invalid_id);
-        for (const auto& [what, g] : {std::pair{"embree", g1}, std::pair{"embree16", g16}})
+        for (const auto& [what, g] : {std::pair{"embree", g1}, std::pair{"embree16", g16}, std::pair{"boxwood batch", gb}})
             if (!g.passed) failures.push_back(wl.name + ": boxwood vs " + what + " disagree on " +
                                               std::to_string(g.t_differs + g.only_a + g.only_b) + " closest and " +
                                               std::to_string(g.any_differs) + " any-hit rays of " + std::to_string(g.rays));
@@ -644,9 +670,11 @@ int run(const Options& opt) {
                 for (std::size_t c = 0; c < contenders.size(); ++c)
                     if (!same_results(outs[c], reference[c], q))
                         failures.push_back(wl.name + ": " + contenders[c].first + " gave different results on " + label + " threads");
-                const double b = median(mrays[0]), e1 = median(mrays[1]), e16 = median(mrays[2]);
+                const double b = median(mrays[0]), e1 = median(mrays[1]), e16 = median(mrays[2]), bb = median(mrays[3]);
                 thread_fields.push_back({label, object({{"boxwood", num(b)}, {"embree", num(e1)}, {"embree16", num(e16)},
-                                                        {"ratio", num(b / e1)}, {"ratio16", num(b / e16)}})});
+                                                        {"ratio", num(b / e1)}, {"ratio16", num(b / e16)},
+                                                        {"batch", num(bb)}, {"batch_ratio", num(bb / e1)},
+                                                        {"batch_ratio16", num(bb / e16)}})});
             }
             query_fields.push_back({q == Query::closest ? "closest" : "any", object(thread_fields)});
             log(wl.name + (q == Query::closest ? " closest" : " any-hit") + " timed");

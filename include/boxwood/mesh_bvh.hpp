@@ -8,6 +8,7 @@
 #include <span>
 #include <stdexcept>
 #include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "boxwood/build/builder.hpp"
@@ -15,6 +16,7 @@
 #include "boxwood/parallel/thread_pool.hpp"
 #include "boxwood/primitive/triangle.hpp"
 #include "boxwood/traverse/batch.hpp"
+#include "boxwood/traverse/packet.hpp"
 #include "boxwood/traverse/ray_single.hpp"
 #include "boxwood/wide_mesh_bvh.hpp"
 
@@ -124,31 +126,51 @@ void occluded_batch(const MeshBvh<T>& mesh, std::span<const Ray<T>> rays, std::s
 
 namespace detail {
 // The loop of intersect_each / occluded_each: trace(ray, counters) for every good ray, write(i, ray, result);
-// the first bad ray's index is kept (the smallest, whatever the threads) and thrown after the batch.
-template <class T, class RayAt, class Trace, class Write>
-void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Write& write, ThreadPool* pool,
-              const BatchOptions& options, std::span<TraversalCounters> counters) {
+// the first bad ray's index is kept (the smallest, whatever the threads) and thrown after the batch. With
+// `packets`, each chunk is read eight rays at a time and packet(rays, results) tries them as one packet
+// (returning false when they do not make one, and then they go alone).
+template <class T, class RayAt, class Trace, class Packet, class Write>
+void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, bool packets, Write& write,
+              ThreadPool* pool, const BatchOptions& options, std::span<TraversalCounters> counters) {
     if (!counters.empty() && counters.size() != count)
         throw std::invalid_argument("counters must have one entry per ray");
+    using Result = decltype(trace(std::declval<const Ray<T>&>(), static_cast<TraversalCounters*>(nullptr)));
     std::atomic<std::size_t> first_bad{InputError::npos};
-    parallel_for(pool, 0, count, options.chunk, [&](std::size_t b, std::size_t e) {
-        for (std::size_t i = b; i < e; ++i) {
-            const Ray<T> ray = ray_at(i);
-            if (bad_ray(ray)) {
-                std::size_t seen = first_bad.load(std::memory_order_relaxed);
-                while (i < seen && !first_bad.compare_exchange_weak(seen, i, std::memory_order_relaxed)) {}
-                continue;
-            }
-            TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
-            if (c) *c = {};
-            write(i, ray, trace(ray, c));
+    auto one = [&](std::size_t i, const Ray<T>& ray) {
+        if (bad_ray(ray)) {
+            std::size_t seen = first_bad.load(std::memory_order_relaxed);
+            while (i < seen && !first_bad.compare_exchange_weak(seen, i, std::memory_order_relaxed)) {}
+            return;
         }
+        TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
+        if (c) *c = {};
+        write(i, ray, trace(ray, c));
+    };
+    parallel_for(pool, 0, count, options.chunk, [&](std::size_t b, std::size_t e) {
+        std::size_t i = b;
+        if (packets) {
+            // A chunk whose first groups make no packet (incoherent rays) stops trying.
+            for (std::size_t tries = 0, made = 0; i + packet_width <= e && (made > 0 || tries < 4); i += packet_width, ++tries) {
+                Ray<T> rays[packet_width];
+                bool good = true;
+                for (std::size_t k = 0; k < packet_width; ++k) {
+                    rays[k] = ray_at(i + k);
+                    good = good && !bad_ray(rays[k]);
+                }
+                Result results[packet_width];
+                if (good && packet(rays, results)) {
+                    ++made;
+                    for (std::size_t k = 0; k < packet_width; ++k) write(i + k, rays[k], results[k]);
+                } else {
+                    for (std::size_t k = 0; k < packet_width; ++k) one(i + k, rays[k]);
+                }
+            }
+        }
+        for (; i < e; ++i) one(i, ray_at(i));
     }, options.threads);
     if (const std::size_t bad = first_bad.load(); bad != InputError::npos) throw_bad_ray<T>(bad, ray_at(bad));
 }
-}  // namespace detail
 
-namespace detail {
 // intersect_each (AnyHit false: a Hit per ray) and occluded_each (true: a bool), with the kernel chosen once.
 template <bool AnyHit, class T, class RayAt, class Write>
 void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write& write, ThreadPool* pool,
@@ -158,19 +180,35 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
             const WideKernel<WideNode<8>> kernel = wide_kernel<WideNode<8>, AnyHit>();
             const WideNode<8>* nodes = mesh.wide.nodes.data();
             const TriangleBlock* blocks = mesh.wide.blocks.data();
-            return each_ray<T>(count, ray_at, [&](const Ray<T>& ray, TraversalCounters* c) {
-                Hit<T> hit;
-                const bool any = kernel(nodes, blocks, ray, hit, c);
-                if constexpr (AnyHit) return any;
-                else return hit;
-            }, write, pool, options, counters);
+            const bool packets = options.packets && counters.empty() && packets_supported();
+            const float spread = packets ? packet_origin_spread(nodes[0]) : 0.0f;
+            using Result = std::conditional_t<AnyHit, bool, Hit<float>>;
+            return each_ray<T>(
+                count, ray_at,
+                [&](const Ray<T>& ray, TraversalCounters* c) {
+                    Hit<T> hit;
+                    const bool any = kernel(nodes, blocks, ray, hit, c);
+                    if constexpr (AnyHit) return any;
+                    else return hit;
+                },
+                [&](const Ray<T>* rays, Result* results) {
+                    RayPacket p;
+                    if (!make_packet(rays, spread, p)) return false;
+                    if constexpr (AnyHit) occluded_packet(nodes, blocks, p, results);
+                    else intersect_packet(nodes, blocks, p, results);
+                    return true;
+                },
+                packets, write, pool, options, counters);
         }
     }
     const std::span<const Triangle<T>> tris(mesh.triangles);
-    each_ray<T>(count, ray_at, [&](const Ray<T>& ray, TraversalCounters* c) {
-        if constexpr (AnyHit) return occluded(mesh.bvh, tris, ray, c);
-        else return intersect(mesh.bvh, tris, ray, c);
-    }, write, pool, options, counters);
+    each_ray<T>(
+        count, ray_at,
+        [&](const Ray<T>& ray, TraversalCounters* c) {
+            if constexpr (AnyHit) return occluded(mesh.bvh, tris, ray, c);
+            else return intersect(mesh.bvh, tris, ray, c);
+        },
+        [](const Ray<T>*, auto*) { return false; }, false, write, pool, options, counters);
 }
 }  // namespace detail
 

@@ -18,6 +18,7 @@
 #include "boxwood/primitive/triangle_block.hpp"
 #include "boxwood/simd/cpu.hpp"
 #include "boxwood/traverse/batch.hpp"
+#include "boxwood/traverse/packet.hpp"
 #include "boxwood/traverse/wide.hpp"
 
 namespace boxwood {
@@ -164,6 +165,21 @@ void refit_wide(WideMeshBvh<WideNode<N>>& bvh, std::span<const Triangle<float>> 
     for (auto it = order.rbegin(); it != order.rend(); ++it) inner_slots(*it);
 }
 
+namespace detail {
+// The origin spread a batch allows its packets (packet.hpp), or -1 when it traces every ray alone: packets
+// off, counters asked for, a node type other than WideNode<8>, an empty tree, a forced ISA below AVX2 or a
+// CPU without it.
+template <class Node>
+[[nodiscard]] float batch_packet_spread(const WideMeshBvh<Node>& bvh, const BatchOptions& options,
+                                        std::span<const TraversalCounters> counters, Isa isa) {
+    if constexpr (std::is_same_v<Node, WideNode<8>>) {
+        if (options.packets && counters.empty() && !bvh.empty() && packets_supported() && resolve(isa) != Isa::scalar)
+            return packet_origin_spread(bvh.nodes[0]);
+    }
+    return -1.0f;
+}
+}  // namespace detail
+
 // Closest hit; isa forces a kernel family (default: the widest the CPU runs).
 template <class Node>
 [[nodiscard]] Hit<float> intersect(const WideMeshBvh<Node>& bvh, const Ray<float>& ray,
@@ -189,8 +205,24 @@ void intersect_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> r
     if (hits.size() != rays.size() || (!counters.empty() && counters.size() != rays.size()))
         throw std::invalid_argument("intersect_batch: output spans must match the ray count");
     const WideKernel<Node> kernel = wide_kernel<Node, false>(isa);
+    const float spread = detail::batch_packet_spread(bvh, options, counters, isa);
     parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
-        for (std::size_t i = b; i < e; ++i) {
+        std::size_t i = b;
+        if constexpr (std::is_same_v<Node, WideNode<8>>) {
+            if (spread >= 0.0f)
+                for (std::size_t tries = 0, made = 0; i + packet_width <= e && (made > 0 || tries < 4); i += packet_width, ++tries) {
+                    if (RayPacket p; make_packet(&rays[i], spread, p)) {
+                        ++made;
+                        intersect_packet(bvh.nodes.data(), bvh.blocks.data(), p, &hits[i]);
+                        continue;
+                    }
+                    for (std::size_t k = i; k < i + packet_width; ++k) {
+                        hits[k] = {};
+                        kernel(bvh.nodes.data(), bvh.blocks.data(), rays[k], hits[k], nullptr);
+                    }
+                }
+        }
+        for (; i < e; ++i) {
             TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
             if (c) *c = {};
             hits[i] = {};
@@ -207,8 +239,26 @@ void occluded_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> ra
     if (result.size() != rays.size() || (!counters.empty() && counters.size() != rays.size()))
         throw std::invalid_argument("occluded_batch: output spans must match the ray count");
     const WideKernel<Node> kernel = wide_kernel<Node, true>(isa);
+    const float spread = detail::batch_packet_spread(bvh, options, counters, isa);
     parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
-        for (std::size_t i = b; i < e; ++i) {
+        std::size_t i = b;
+        if constexpr (std::is_same_v<Node, WideNode<8>>) {
+            if (spread >= 0.0f)
+                for (std::size_t tries = 0, made = 0; i + packet_width <= e && (made > 0 || tries < 4); i += packet_width, ++tries) {
+                    if (RayPacket p; make_packet(&rays[i], spread, p)) {
+                        ++made;
+                        bool occ[packet_width];
+                        occluded_packet(bvh.nodes.data(), bvh.blocks.data(), p, occ);
+                        for (std::size_t k = 0; k < packet_width; ++k) result[i + k] = occ[k];
+                        continue;
+                    }
+                    for (std::size_t k = i; k < i + packet_width; ++k) {
+                        Hit<float> unused;
+                        result[k] = kernel(bvh.nodes.data(), bvh.blocks.data(), rays[k], unused, nullptr);
+                    }
+                }
+        }
+        for (; i < e; ++i) {
             TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
             if (c) *c = {};
             Hit<float> unused;

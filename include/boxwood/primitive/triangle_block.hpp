@@ -133,6 +133,7 @@ BOXWOOD_TARGET_AVX2 inline __m256d t_numerator(__m256d U, __m256d V, __m256d W, 
 struct BlockRay {
     int kx, ky, kz;
     float ox, oy, oz, sx, sy, sz;
+    BlockRay() = default;
     explicit BlockRay(const WatertightRay<float>& r)
         : kx(r.kx), ky(r.ky), kz(r.kz), ox(r.org[std::size_t(r.kx)]), oy(r.org[std::size_t(r.ky)]),
           oz(r.org[std::size_t(r.kz)]), sx(r.sx), sy(r.sy), sz(r.sz) {}

@@ -11,9 +11,13 @@ namespace boxwood {
 
 // How a batch is spread: `threads` caps the threads used (0 = the whole pool, 1 = the caller alone);
 // rays are handed out in chunks of `chunk` so neighbouring (often coherent) rays stay on one thread.
+// `packets`: over a float mesh's 8-wide tree, eight consecutive rays that pass traverse/packet.hpp's
+// coherence test (camera rays of neighbouring pixels) are traced as one packet; the results are the same
+// (bit for bit, but for the prim of an exact tie). Off, or with counters asked for, every ray goes alone.
 struct BatchOptions {
     std::size_t threads = 0;
     std::size_t chunk = 256;
+    bool packets = true;
 };
 
 // hits[i] = intersect(rays[i]); counters, when not empty, receives each ray's work counts.

@@ -1,0 +1,389 @@
+#pragma once
+// Packets of eight coherent rays through the 8-wide BVH (WideNode<8> over triangle blocks): one interval
+// test of the whole packet against all eight children of a node, so a node is fetched and tested once for
+// eight rays instead of eight times.
+//
+// The test is interval arithmetic over the packet, after Wald, Boulos and Shirley, "Ray Tracing Deformable
+// Scenes Using Dynamic Bounding Volume Hierarchies" (ACM TOG 26(1), 2007) and Reshetov, Soupikov and Hurley,
+// "Multi-Level Ray Tracing Algorithm" (SIGGRAPH 2005): with every ray in the same octant, the slab distance
+// t = fl(fl(b - o) * inv) is monotone in o and in inv (rounding is monotone), so the smallest entry distance
+// of any ray is bounded below by the corner products at the packet's extreme origin and its reciprocal
+// directions' range, and the largest exit distance above. A child is entered when that lower bound is at most
+// the upper bound (widened as traverse/ray_single.hpp widens it, against the largest tmax still live): it is
+// entered whenever any ray of the packet would enter it alone, so no ray misses a triangle it would hit.
+// At a leaf each ray is first tested against the leaf's box exactly as the single-ray kernel tests it, and
+// the rays that enter run the single-ray block test (primitive/triangle_block.hpp) on the leaf's blocks, so
+// every ray's t, (u, v) and hit/miss are the single-ray kernel's, bit for bit (its prim too, except between
+// exact ties of t, where the order of visits picks one).
+//
+// A packet pays off only while its rays stay together: make_packet accepts eight rays only when they share
+// an octant, no direction has a zero component, the directions lie within packet_max_spread of each other
+// (normalised, per component) and the origins within a caller-given distance (the batch entry points use a
+// 64th of the scene's extent). Anything else (diffuse bounces, random rays) goes down the single-ray path.
+// AVX2 only; the batch entry points (mesh_bvh.hpp, wide_mesh_bvh.hpp) fall back to single rays elsewhere.
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+
+#include "boxwood/build/config.hpp"
+#include "boxwood/math/ray.hpp"
+#include "boxwood/math/ray_box.hpp"
+#include "boxwood/node/wide.hpp"
+#include "boxwood/primitive/triangle_block.hpp"
+#include "boxwood/simd/cpu.hpp"
+#include "boxwood/traverse/wide.hpp"
+
+#if BOXWOOD_X86
+#include <immintrin.h>
+#endif
+
+namespace boxwood {
+
+inline constexpr std::size_t packet_width = 8;
+// The largest difference, per component, between two rays' normalised directions in one packet: about 1.7
+// degrees. Camera rays of neighbouring pixels differ by a small fraction of that.
+inline constexpr float packet_max_spread = 0.03f;
+
+// Eight rays as the packet kernels read them: per-ray slab and watertight data in lanes (lane k = ray k), and
+// the packet's intervals.
+struct RayPacket {
+    alignas(32) float org[3][packet_width];  // origin and reciprocal direction per axis (RayBoxPrecomputed's)
+    alignas(32) float inv[3][packet_width];
+    alignas(32) float tmin[packet_width];
+    alignas(32) float tmax[packet_width];
+    // WatertightRay's per ray: the axis permutation, the origin in that order, the shear.
+    int kx[packet_width], ky[packet_width], kz[packet_width];
+    alignas(32) float sx[packet_width];
+    alignas(32) float sy[packet_width];
+    alignas(32) float sz[packet_width];
+    // The packet's interval data, per axis: the origin component bounding the near planes from below
+    // (largest origin for a positive direction, smallest for a negative one), the one bounding the far planes
+    // from above, and the range of the reciprocal directions (one sign throughout).
+    float org_near[3], org_far[3], inv_lo[3], inv_hi[3];
+    int near_row[3], far_row[3];
+    float tmin_lo;
+};
+
+static_assert(sizeof(Ray<float>) == 8 * sizeof(float), "a ray is eight floats: org, tmin, dir, tmax");
+
+#if BOXWOOD_X86
+namespace detail {
+BOXWOOD_TARGET_AVX2 inline float hmin(__m256 v) {
+    __m128 m = _mm_min_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+    m = _mm_min_ps(m, _mm_movehl_ps(m, m));
+    return _mm_cvtss_f32(_mm_min_ss(m, _mm_movehdup_ps(m)));
+}
+BOXWOOD_TARGET_AVX2 inline float hmax(__m256 v) {
+    __m128 m = _mm_max_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+    m = _mm_max_ps(m, _mm_movehl_ps(m, m));
+    return _mm_cvtss_f32(_mm_max_ss(m, _mm_movehdup_ps(m)));
+}
+
+// rays[0..8) as eight vectors of their fields: r[0..2] origin, r[3] tmin, r[4..6] direction, r[7] tmax.
+BOXWOOD_TARGET_AVX2 inline void transpose_rays(const Ray<float>* rays, __m256 r[8]) {
+    const float* f = &rays[0].org.x;
+    __m256 a[8], b[8];
+    for (int k = 0; k < 8; ++k) a[k] = _mm256_loadu_ps(f + 8 * k);
+    for (int k = 0; k < 8; k += 2) {
+        b[k] = _mm256_unpacklo_ps(a[k], a[k + 1]);
+        b[k + 1] = _mm256_unpackhi_ps(a[k], a[k + 1]);
+    }
+    for (int k = 0; k < 8; k += 4) {
+        a[k] = _mm256_shuffle_ps(b[k], b[k + 2], 0x44);
+        a[k + 1] = _mm256_shuffle_ps(b[k], b[k + 2], 0xEE);
+        a[k + 2] = _mm256_shuffle_ps(b[k + 1], b[k + 3], 0x44);
+        a[k + 3] = _mm256_shuffle_ps(b[k + 1], b[k + 3], 0xEE);
+    }
+    for (int k = 0; k < 4; ++k) {
+        r[k] = _mm256_permute2f128_ps(a[k], a[k + 4], 0x20);
+        r[k + 4] = _mm256_permute2f128_ps(a[k], a[k + 4], 0x31);
+    }
+}
+
+BOXWOOD_TARGET_AVX2 inline bool make_packet_avx2(const Ray<float>* rays, float max_origin_spread, RayPacket& p) {
+    // First the cheap refusal that incoherent rays meet: the directions' signs differ (bits 4-6 of a ray's
+    // eight floats).
+    const float* f = &rays[0].org.x;
+    const int signs = _mm256_movemask_ps(_mm256_loadu_ps(f)) & 0x70;
+    for (int k = 1; k < 8; ++k)
+        if ((_mm256_movemask_ps(_mm256_loadu_ps(f + 8 * k)) & 0x70) != signs) return false;
+    __m256 r[8];
+    transpose_rays(rays, r);
+    const __m256 zero = _mm256_setzero_ps();
+    const __m256 one = _mm256_set1_ps(1.0f);
+    // Finite origins and directions (x - x is 0 only for finite x), tmin and tmax not NaN.
+    __m256 ok = _mm256_and_ps(_mm256_cmp_ps(r[3], r[3], _CMP_ORD_Q), _mm256_cmp_ps(r[7], r[7], _CMP_ORD_Q));
+    __m256 inv[3];
+    for (int a = 0; a < 3; ++a) {
+        inv[a] = _mm256_div_ps(one, r[4 + a]);
+        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(r[a], r[a]), zero, _CMP_EQ_OQ));
+        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(r[4 + a], r[4 + a]), zero, _CMP_EQ_OQ));
+        // A zero (or subnormal-small) component has an infinite reciprocal.
+        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(inv[a], inv[a]), zero, _CMP_EQ_OQ));
+    }
+    if (_mm256_movemask_ps(ok) != 0xFF) return false;
+    const __m256 len2 = _mm256_fmadd_ps(r[4], r[4], _mm256_fmadd_ps(r[5], r[5], _mm256_mul_ps(r[6], r[6])));
+    const __m256 rlen = _mm256_div_ps(one, _mm256_sqrt_ps(len2));
+    for (int a = 0; a < 3; ++a) {
+        const int neg = _mm256_movemask_ps(inv[a]);
+        if (neg != 0 && neg != 0xFF) return false;  // the rays do not share an octant
+        const __m256 n = _mm256_mul_ps(r[4 + a], rlen);
+        if (!(hmax(n) - hmin(n) <= packet_max_spread)) return false;
+        const float olo = hmin(r[a]), ohi = hmax(r[a]);
+        if (!(ohi - olo <= max_origin_spread)) return false;
+        p.org_near[a] = neg ? olo : ohi;
+        p.org_far[a] = neg ? ohi : olo;
+        p.inv_lo[a] = hmin(inv[a]);
+        p.inv_hi[a] = hmax(inv[a]);
+        p.near_row[a] = a + 3 * (neg != 0);
+        p.far_row[a] = a + 3 * (neg == 0);
+        _mm256_store_ps(p.org[a], r[a]);
+        _mm256_store_ps(p.inv[a], inv[a]);
+    }
+    p.tmin_lo = hmin(r[3]);
+    _mm256_store_ps(p.tmin, r[3]);
+    _mm256_store_ps(p.tmax, r[7]);
+    // WatertightRay, lane by lane for the permutation and in lanes for the divisions (the same divisions,
+    // so the same bits: sz = 1 / d[kz] is inv[kz]).
+    alignas(32) float d[3][packet_width], dkx[packet_width], dky[packet_width], dkz[packet_width];
+    for (int a = 0; a < 3; ++a) _mm256_store_ps(d[a], r[4 + a]);
+    for (std::size_t k = 0; k < packet_width; ++k) {
+        const Vec3<float> dir{d[0][k], d[1][k], d[2][k]};
+        const int kz = int(largest_axis(abs(dir)));
+        int kx = (kz + 1) % 3, ky = (kx + 1) % 3;
+        if (dir[std::size_t(kz)] < 0.0f) std::swap(kx, ky);
+        p.kx[k] = kx, p.ky[k] = ky, p.kz[k] = kz;
+        dkx[k] = dir[std::size_t(kx)], dky[k] = dir[std::size_t(ky)], dkz[k] = dir[std::size_t(kz)];
+    }
+    const __m256 vz = _mm256_load_ps(dkz);
+    _mm256_store_ps(p.sx, _mm256_div_ps(_mm256_load_ps(dkx), vz));
+    _mm256_store_ps(p.sy, _mm256_div_ps(_mm256_load_ps(dky), vz));
+    _mm256_store_ps(p.sz, _mm256_div_ps(one, vz));
+    return true;
+}
+}  // namespace detail
+#endif
+
+// Whether this CPU runs the packet kernels.
+[[nodiscard]] inline bool packets_supported() {
+#if BOXWOOD_X86
+    return cpu_supports(Isa::avx2);
+#else
+    return false;
+#endif
+}
+
+// Whether rays[0..8) can be traced as one packet (see the header comment); fills `p` when they can. Any rays
+// (bad ones never make a packet). Requires packets_supported().
+[[nodiscard]] inline bool make_packet(const Ray<float>* rays, float max_origin_spread, RayPacket& p) {
+#if BOXWOOD_X86
+    return detail::make_packet_avx2(rays, max_origin_spread, p);
+#else
+    (void)rays, (void)max_origin_spread, (void)p;
+    return false;
+#endif
+}
+
+// The origin spread the batch entry points allow a packet: a 64th of the largest extent of the tree's root
+// box (0 when that box is not finite, so that only rays from one point make packets).
+[[nodiscard]] inline float packet_origin_spread(const WideNode<8>& root) {
+    const Aabb<float> b = root.union_box();
+    const float e = std::fmax(b.hi.x - b.lo.x, std::fmax(b.hi.y - b.lo.y, b.hi.z - b.lo.z));
+    return std::isfinite(e) && e > 0.0f ? e / 64.0f : 0.0f;
+}
+
+#if BOXWOOD_X86
+namespace detail {
+
+// Per-ray state of a packet in lanes (lane k = ray k).
+struct PacketLanes {
+    __m256 org[3], inv[3], tmin, tmax;
+    BlockRay br[packet_width];
+    float tmin_s[packet_width], tmax_s[packet_width];
+};
+
+// Every lane of x * (x < 0 ? behind : ahead) for ray_single.hpp's widening of a far distance.
+BOXWOOD_TARGET_AVX2 inline __m256 widen_far(__m256 x) {
+    const __m256 ahead = _mm256_set1_ps(1.0f + 2.0f * gamma_bound<float>(3));
+    const __m256 behind = _mm256_set1_ps(1.0f - 2.0f * gamma_bound<float>(3));
+    return _mm256_mul_ps(x, _mm256_blendv_ps(ahead, behind, _mm256_cmp_ps(x, _mm256_setzero_ps(), _CMP_LT_OQ)));
+}
+
+BOXWOOD_TARGET_AVX2 inline float widen_far(float x) {
+    constexpr float widen = 2.0f * gamma_bound<float>(3);
+    return x * (x < 0.0f ? 1.0f - widen : 1.0f + widen);
+}
+
+// The packet against all eight children: bit l when some ray may enter child l; tn the packet's lower
+// bound on the entry distance. box_tmax: the largest live ray's tmax, widened.
+BOXWOOD_TARGET_AVX2 inline unsigned packet_hit_children(const WideNode<8>& node, const RayPacket& p, float box_tmax,
+                                                        __m256& tn) {
+    __m256 lo = _mm256_set1_ps(p.tmin_lo);
+    __m256 hi = _mm256_set1_ps(std::numeric_limits<float>::infinity());
+    for (int a = 0; a < 3; ++a) {
+        const __m256 ilo = _mm256_set1_ps(p.inv_lo[a]), ihi = _mm256_set1_ps(p.inv_hi[a]);
+        const __m256 x = _mm256_sub_ps(_mm256_load_ps(node.bounds[p.near_row[a]]), _mm256_set1_ps(p.org_near[a]));
+        const __m256 y = _mm256_sub_ps(_mm256_load_ps(node.bounds[p.far_row[a]]), _mm256_set1_ps(p.org_far[a]));
+        lo = _mm256_max_ps(_mm256_min_ps(_mm256_mul_ps(x, ilo), _mm256_mul_ps(x, ihi)), lo);
+        hi = _mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(y, ilo), _mm256_mul_ps(y, ihi)), hi);
+    }
+    tn = lo;
+    const __m256 tf = _mm256_min_ps(widen_far(hi), _mm256_set1_ps(box_tmax));
+    return unsigned(_mm256_movemask_ps(_mm256_cmp_ps(lo, tf, _CMP_LE_OQ)));
+}
+
+// Each ray against one box, exactly as the single-ray kernel's hit_children tests it: bit k when ray k enters.
+BOXWOOD_TARGET_AVX2 inline unsigned packet_rays_enter(const WideNode<8>& node, unsigned lane, const RayPacket& p,
+                                                      const PacketLanes& s) {
+    __m256 t0[3], t1[3];
+    for (int a = 0; a < 3; ++a) {
+        t0[a] = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.bounds[p.near_row[a]][lane]), s.org[a]), s.inv[a]);
+        t1[a] = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.bounds[p.far_row[a]][lane]), s.org[a]), s.inv[a]);
+    }
+    const __m256 tn = _mm256_max_ps(t0[2], _mm256_max_ps(t0[1], _mm256_max_ps(t0[0], s.tmin)));
+    const __m256 t1_min = _mm256_min_ps(
+        t1[2], _mm256_min_ps(t1[1], _mm256_min_ps(t1[0], _mm256_set1_ps(std::numeric_limits<float>::infinity()))));
+    const __m256 tf = _mm256_min_ps(widen_far(t1_min), widen_far(s.tmax));
+    return unsigned(_mm256_movemask_ps(_mm256_cmp_ps(tn, tf, _CMP_LE_OQ)));
+}
+
+// The largest of the lanes whose bit is set in live (-inf when none).
+BOXWOOD_TARGET_AVX2 inline float packet_max(__m256 v, unsigned live) {
+    alignas(32) float x[packet_width];
+    _mm256_store_ps(x, v);
+    float m = -std::numeric_limits<float>::infinity();
+    for (unsigned k = live; k; k &= k - 1) m = x[__builtin_ctz(k)] > m ? x[__builtin_ctz(k)] : m;
+    return m;
+}
+
+// Closest hit (AnyHit false: fills hits[0..8)) or any hit (fills occluded[0..8)) for a packet from make_packet.
+template <bool AnyHit>
+BOXWOOD_TARGET_AVX2 void packet_kernel(const WideNode<8>* nodes, const TriangleBlock* blocks, const RayPacket& p,
+                                       Hit<float>* hits, bool* occluded) {
+    constexpr std::size_t N = 8;
+    PacketLanes s;
+    for (std::size_t k = 0; k < N; ++k) {
+        BlockRay& br = s.br[k];
+        br.kx = p.kx[k], br.ky = p.ky[k], br.kz = p.kz[k];
+        br.ox = p.org[br.kx][k], br.oy = p.org[br.ky][k], br.oz = p.org[br.kz][k];
+        br.sx = p.sx[k], br.sy = p.sy[k], br.sz = p.sz[k];
+        s.tmin_s[k] = p.tmin[k];
+        s.tmax_s[k] = p.tmax[k];
+        if constexpr (AnyHit) occluded[k] = false;
+        else hits[k] = {};
+    }
+    for (int a = 0; a < 3; ++a) {
+        s.org[a] = _mm256_load_ps(p.org[a]);
+        s.inv[a] = _mm256_load_ps(p.inv[a]);
+    }
+    s.tmin = _mm256_load_ps(p.tmin);
+    s.tmax = _mm256_load_ps(p.tmax);
+    unsigned live = 0xFFu;  // any hit: the rays still without a hit
+    float box_tmax = widen_far(packet_max(s.tmax, live));
+
+    struct Entry {
+        std::uint32_t word;
+        float t;
+        std::uint32_t parent;  // the node holding this child's box, and its lane
+        std::uint32_t lane;
+    };
+    Entry stack[(N - 1) * (max_tree_depth + 1)];
+    std::size_t size = 0;
+    Entry cur{0, 0.0f, 0, 0};  // the root: always an inner node
+    for (;;) {
+        if (!wide::is_leaf(cur.word)) {
+            const WideNode<8>& node = nodes[cur.word];
+            __m256 tn;
+            unsigned mask = packet_hit_children(node, p, box_tmax, tn);
+            if (mask) {
+                alignas(32) float t[N];
+                _mm256_store_ps(t, tn);
+                if ((mask & (mask - 1)) == 0) {
+                    const unsigned l = unsigned(__builtin_ctz(mask));
+                    cur = Entry{node.child[l], t[l], cur.word, l};
+                    continue;
+                }
+                for (unsigned m = mask; m; m &= m - 1) wide_avx2::prefetch_child<WideNode<8>>(nodes, blocks, node.child[__builtin_ctz(m)]);
+                // Nearest (by the packet's lower bound) next, the others pushed farthest first.
+                Entry order[N];
+                std::size_t k = 0;
+                for (; mask; mask &= mask - 1) {
+                    const unsigned l = unsigned(__builtin_ctz(mask));
+                    Entry e{node.child[l], t[l], cur.word, l};
+                    std::size_t j = k++;
+                    for (; j > 0 && order[j - 1].t < e.t; --j) order[j] = order[j - 1];
+                    order[j] = e;
+                }
+                for (std::size_t j = 0; j + 1 < k; ++j) stack[size++] = order[j];
+                cur = order[k - 1];
+                continue;
+            }
+        } else {
+            unsigned rays = packet_rays_enter(nodes[cur.parent], cur.lane, p, s) & live;
+            if (rays) {
+                const std::uint32_t first = wide::leaf_first(cur.word), end = first + wide::leaf_count(cur.word);
+                bool shrunk = false;
+                for (std::uint32_t b = first; b < end; ++b) {
+                    for (unsigned m = rays; m; m &= m - 1) {
+                        const unsigned k = unsigned(__builtin_ctz(m));
+                        __m128 t4, u4, v4;
+                        const unsigned h = intersect_block_avx2(s.br[k], blocks[b], s.tmin_s[k], s.tmax_s[k], t4, u4, v4);
+                        if (!h) continue;
+                        if constexpr (AnyHit) {
+                            occluded[k] = true;
+                            live &= ~(1u << k);
+                            rays &= ~(1u << k);
+                        } else {
+                            BlockHits bh;
+                            bh.mask = h;
+                            _mm_storeu_ps(bh.t, t4);
+                            _mm_storeu_ps(bh.u, u4);
+                            _mm_storeu_ps(bh.v, v4);
+                            const unsigned l = bh.nearest();
+                            s.tmax_s[k] = bh.t[l];
+                            hits[k] = Hit<float>{bh.t[l], blocks[b].prim[l], bh.u[l], bh.v[l]};
+                        }
+                        shrunk = true;
+                    }
+                }
+                if (shrunk) {
+                    if constexpr (AnyHit) {
+                        if (!live) return;
+                    } else {
+                        s.tmax = _mm256_loadu_ps(s.tmax_s);
+                    }
+                    box_tmax = widen_far(packet_max(s.tmax, live));
+                }
+            }
+        }
+        for (;;) {
+            if (size == 0) return;
+            cur = stack[--size];
+            if (cur.t <= box_tmax) break;
+        }
+    }
+}
+
+}  // namespace detail
+#endif
+
+// Traces a packet from make_packet: closest hits into hits[0..8). Requires packets_supported().
+inline void intersect_packet(const WideNode<8>* nodes, const TriangleBlock* blocks, const RayPacket& p, Hit<float>* hits) {
+#if BOXWOOD_X86
+    detail::packet_kernel<false>(nodes, blocks, p, hits, nullptr);
+#else
+    (void)nodes, (void)blocks, (void)p, (void)hits;
+#endif
+}
+
+// Any hit for each ray of a packet into occluded[0..8). Requires packets_supported().
+inline void occluded_packet(const WideNode<8>* nodes, const TriangleBlock* blocks, const RayPacket& p, bool* occluded) {
+#if BOXWOOD_X86
+    detail::packet_kernel<true>(nodes, blocks, p, nullptr, occluded);
+#else
+    (void)nodes, (void)blocks, (void)p, (void)occluded;
+#endif
+}
+
+}  // namespace boxwood

@@ -1,0 +1,325 @@
+// traverse/packet.hpp: which rays make a packet, and packets traced against the single-ray 8-wide kernel
+// (the same t bits, (u, v), hit/miss, and the same prim unless two triangles tie at that t) and the
+// brute-force oracle, closest and any hit, on generated scenes and the shared meshes; the batch entry points
+// with packets on and off.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <limits>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "boxwood/mesh_bvh.hpp"
+#include "boxwood/traverse/packet.hpp"
+#include "boxwood/wide_mesh_bvh.hpp"
+#include "boxwood/extern_templates.hpp"
+#include "oracle.hpp"
+#include "scenes.hpp"
+
+namespace {
+
+using namespace boxwood;
+using namespace boxwood::test;
+constexpr float inf = std::numeric_limits<float>::infinity();
+using V = Vec3<float>;
+
+V normalized(V v) {
+    const float l = std::sqrt(v.x * v.x + v.y * v.y + v.z * v.z);
+    return {v.x / l, v.y / l, v.z / l};
+}
+
+// Pinhole camera rays, row-major, `fov` radians across the image, looking from eye at target.
+std::vector<Ray<float>> camera_rays(V eye, V target, std::size_t w, std::size_t h, float fov) {
+    const V f = normalized(target - eye);
+    const V up = std::fabs(f.y) > 0.9f ? V{1, 0, 0} : V{0, 1, 0};
+    const V r = normalized(V{f.y * up.z - f.z * up.y, f.z * up.x - f.x * up.z, f.x * up.y - f.y * up.x});
+    const V u{r.y * f.z - r.z * f.y, r.z * f.x - r.x * f.z, r.x * f.y - r.y * f.x};
+    const float s = std::tan(fov / 2);
+    std::vector<Ray<float>> rays;
+    for (std::size_t y = 0; y < h; ++y)
+        for (std::size_t x = 0; x < w; ++x) {
+            const float px = (2 * (float(x) + 0.5f) / float(w) - 1) * s;
+            const float py = (1 - 2 * (float(y) + 0.5f) / float(h)) * s * float(h) / float(w);
+            rays.push_back({eye, 0.0f, f + r * px + u * py, inf});
+        }
+    return rays;
+}
+
+// A scene of closed spheres inside a soup of loose triangles.
+std::vector<Triangle<float>> spheres_and_soup(std::uint32_t seed) {
+    std::vector<Triangle<float>> tris = make_soup(3000, seed, 8.0f);
+    for (int i = 0; i < 5; ++i) {
+        const float c = float(i) - 2.0f;
+        const auto s = make_sphere(3, {c * 2.5f, 0.5f * c, 0.0f}, 1.0f + 0.2f * float(i)).triangles();
+        tris.insert(tris.end(), s.begin(), s.end());
+    }
+    return tris;
+}
+
+bool same_bits(float a, float b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+
+// Expects the packet's hit to be the single-ray kernel's: hit/miss and t bit for bit; the prim and (u, v)
+// too, or else another triangle that the watertight test hits at the same t.
+void expect_same_hit(const MeshBvh<float>& mesh, const std::vector<Triangle<float>>& by_id, const Ray<float>& ray,
+                     const Hit<float>& packet, const Hit<float>& single, std::size_t i) {
+    ASSERT_EQ(packet.found(), single.found()) << "ray " << i;
+    if (!single.found()) return;
+    ASSERT_TRUE(same_bits(packet.t, single.t)) << "ray " << i << ": t " << packet.t << " vs " << single.t;
+    if (packet.prim == single.prim) {
+        EXPECT_TRUE(same_bits(packet.u, single.u) && same_bits(packet.v, single.v)) << "ray " << i;
+        return;
+    }
+    const auto th = watertight_hit(by_id[packet.prim], ray);
+    ASSERT_TRUE(th.has_value()) << "ray " << i << ": packet prim " << packet.prim << " is not hit";
+    EXPECT_TRUE(same_bits(th->t, single.t)) << "ray " << i << ": a different prim at a different t";
+    (void)mesh;
+}
+
+// Traces every group of eight with make_packet (when it accepts) and compares it with single rays; returns
+// how many groups made packets.
+std::size_t compare_packets(const MeshBvh<float>& mesh, const std::vector<Triangle<float>>& by_id,
+                            const std::vector<Ray<float>>& rays, float spread) {
+    const WideNode<8>* nodes = mesh.wide.nodes.data();
+    const TriangleBlock* blocks = mesh.wide.blocks.data();
+    std::size_t packets = 0;
+    for (std::size_t i = 0; i + packet_width <= rays.size(); i += packet_width) {
+        RayPacket p;
+        if (!make_packet(&rays[i], spread, p)) continue;
+        ++packets;
+        Hit<float> hits[packet_width];
+        bool occ[packet_width];
+        intersect_packet(nodes, blocks, p, hits);
+        occluded_packet(nodes, blocks, p, occ);
+        for (std::size_t k = 0; k < packet_width; ++k) {
+            const Ray<float>& ray = rays[i + k];
+            expect_same_hit(mesh, by_id, ray, hits[k], intersect(mesh.wide, ray), i + k);
+            EXPECT_EQ(occ[k], occluded(mesh.wide, ray)) << "ray " << i + k;
+            if (::testing::Test::HasFatalFailure()) return packets;
+        }
+    }
+    return packets;
+}
+
+class PacketTest : public ::testing::Test {
+protected:
+    void SetUp() override {
+        if (!packets_supported()) GTEST_SKIP() << "this CPU has no AVX2: the packet kernels do not run (batches trace single rays)";
+    }
+};
+
+TEST_F(PacketTest, MakePacketTakesCoherentRaysOnly) {
+    const std::vector<Ray<float>> cam = camera_rays({0, 0, -10}, {0, 0, 0}, 1024, 4, 0.8f);
+    RayPacket p;
+    EXPECT_TRUE(make_packet(&cam[0], 0.0f, p));  // one origin: no spread needed
+    // Each lane holds its ray's slab and watertight data, bit for bit; the intervals hold every lane.
+    for (std::size_t k = 0; k < packet_width; ++k) {
+        const RayBoxPrecomputed<float> rb(cam[k]);
+        const WatertightRay<float> wr(cam[k]);
+        EXPECT_EQ(p.kx[k], wr.kx);
+        EXPECT_EQ(p.ky[k], wr.ky);
+        EXPECT_EQ(p.kz[k], wr.kz);
+        EXPECT_TRUE(same_bits(p.sx[k], wr.sx) && same_bits(p.sy[k], wr.sy) && same_bits(p.sz[k], wr.sz)) << k;
+        EXPECT_TRUE(same_bits(p.tmin[k], cam[k].tmin) && same_bits(p.tmax[k], cam[k].tmax)) << k;
+        for (std::size_t a = 0; a < 3; ++a) {
+            EXPECT_TRUE(same_bits(p.org[a][k], rb.org[a]) && same_bits(p.inv[a][k], rb.inv_dir[a])) << k << " " << a;
+            EXPECT_LE(p.inv_lo[a], rb.inv_dir[a]);
+            EXPECT_GE(p.inv_hi[a], rb.inv_dir[a]);
+            EXPECT_EQ(p.near_row[a], int(a) + 3 * rb.octant[a]);
+        }
+    }
+    // Rays of every octant, and ones whose largest axis (the watertight permutation) differs lane to lane.
+    for (const V d : {V{1, 2, 3}, V{-1, 2, 3}, V{1, -2, 3}, V{1, 2, -3}, V{-3, -2, -1}, V{2, -3, 1}, V{-1, 1.001f, -1}}) {
+        std::vector<Ray<float>> r(packet_width);
+        for (std::size_t k = 0; k < packet_width; ++k) r[k] = {{1, 2, 3}, 0.5f, d + V{1, 1, 1} * (0.001f * float(k) * (d.x > 0 ? 1.0f : -1.0f)), 9.0f};
+        RayPacket q;
+        ASSERT_TRUE(make_packet(r.data(), 0.0f, q)) << d.x << " " << d.y << " " << d.z;
+        for (std::size_t k = 0; k < packet_width; ++k) {
+            const WatertightRay<float> wr(r[k]);
+            EXPECT_TRUE(q.kx[k] == wr.kx && q.ky[k] == wr.ky && q.kz[k] == wr.kz && same_bits(q.sx[k], wr.sx) &&
+                        same_bits(q.sy[k], wr.sy) && same_bits(q.sz[k], wr.sz));
+        }
+    }
+    auto with = [&](auto&& change) {
+        std::vector<Ray<float>> r(cam.begin(), cam.begin() + packet_width);
+        change(r);
+        RayPacket q;
+        return make_packet(r.data(), 0.01f, q);
+    };
+    EXPECT_TRUE(with([](auto&) {}));
+    EXPECT_FALSE(with([](auto& r) { r[3].dir.x = -r[3].dir.x + (r[3].dir.x == 0 ? -1e-3f : 0.0f); })) << "another octant";
+    EXPECT_FALSE(with([](auto& r) { r[5].dir.y = 0.0f; })) << "a zero component";
+    EXPECT_FALSE(with([](auto& r) { r[2].dir = {r[2].dir.x + 0.2f, r[2].dir.y, r[2].dir.z}; })) << "directions apart";
+    EXPECT_FALSE(with([](auto& r) { r[7].org.x += 0.02f; })) << "origins apart";
+    EXPECT_TRUE(with([](auto& r) { r[7].org.x += 0.005f; })) << "origins within the spread";
+    EXPECT_FALSE(with([](auto& r) { r[1].org.z = inf; })) << "an infinite origin";
+    EXPECT_FALSE(with([](auto& r) { r[4].tmax = std::nanf(""); })) << "a NaN tmax";
+    EXPECT_FALSE(with([](auto& r) { r[0].dir.z = std::nanf(""); })) << "a NaN direction";
+    EXPECT_FALSE(with([](auto& r) { r[6].dir = r[6].dir * 1e-30f; r[6].dir.x = 1e-45f; })) << "an infinite reciprocal";
+    // Diffuse-like rays from one point: random directions never make a packet.
+    std::mt19937 rng(3);
+    std::normal_distribution<float> g;
+    std::size_t made = 0;
+    for (int t = 0; t < 200; ++t) {
+        std::vector<Ray<float>> r(packet_width);
+        for (auto& ray : r) ray = {{0, 0, 0}, 0.0f, {g(rng), g(rng), g(rng)}, inf};
+        RayPacket q;
+        made += make_packet(r.data(), 1.0f, q);
+    }
+    EXPECT_EQ(made, 0u);
+}
+
+TEST_F(PacketTest, CameraRaysEqualSingleRaysOnGeneratedScenes) {
+    for (std::uint32_t seed : {1u, 2u}) {
+        const auto tris = spheres_and_soup(seed);
+        const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+        ASSERT_FALSE(mesh.wide.empty());
+        const float spread = packet_origin_spread(mesh.wide.nodes[0]);
+        std::size_t total = 0, packets = 0;
+        for (const V eye : {V{0, 0, -20}, V{3, 7, 11}, V{0.3f, 0.2f, 0.1f}, V{-15, -2, 1}}) {
+            std::vector<Ray<float>> rays = camera_rays(eye, {0.5f, 0.1f, 0}, sanitized_scale(256), 64, 0.7f);
+            // Varied intervals: some rays start ahead of the eye, some stop short, some start behind.
+            for (std::size_t i = 0; i < rays.size(); ++i) {
+                if (i % 5 == 1) rays[i].tmin = 4.0f;
+                if (i % 7 == 2) rays[i].tmax = 12.0f + float(i % 11);
+                if (i % 13 == 3) rays[i].tmin = -3.0f;
+            }
+            total += rays.size() / packet_width;
+            packets += compare_packets(mesh, tris, rays, spread);
+            if (HasFatalFailure()) return;
+        }
+        EXPECT_GT(packets, total * 3 / 4) << "most groups of camera rays should make packets";
+    }
+}
+
+TEST_F(PacketTest, ParallelRaysWithSpreadOriginsEqualSingleRays) {
+    const auto tris = spheres_and_soup(7);
+    const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+    const float spread = packet_origin_spread(mesh.wide.nodes[0]);
+    // An orthographic view across the scene: one direction (off the axes), 512 origins a row (eight of them
+    // span about 7/8 of the spread), jittered a little.
+    std::vector<Ray<float>> rays;
+    const V d = normalized({0.3f, -0.2f, 1.0f});
+    const float step = spread * 0.125f;
+    for (int y = 0; y < int(sanitized_scale(48)); ++y)
+        for (int x = 0; x < 512; ++x)
+            rays.push_back({{-8.0f + float(x) * step, -6.0f + float(y) * 0.3f + 0.001f * float(x % 8), -20.0f}, 0.0f, d, inf});
+    const std::size_t packets = compare_packets(mesh, tris, rays, spread);
+    EXPECT_GT(packets, rays.size() / packet_width / 2);
+}
+
+TEST_F(PacketTest, PacketsEqualTheOracle) {
+    const auto tris = spheres_and_soup(11);
+    const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+    const std::vector<Ray<float>> rays = camera_rays({2, 1, -14}, {0, 0, 0}, 512, 2, 0.6f);
+    const std::span<const Triangle<float>> all(tris);
+    std::size_t checked = 0, hits_seen = 0;
+    for (std::size_t i = 0; i + packet_width <= rays.size(); i += 3 * packet_width) {
+        RayPacket p;
+        if (!make_packet(&rays[i], 0.0f, p)) continue;
+        Hit<float> hits[packet_width];
+        bool occ[packet_width];
+        intersect_packet(mesh.wide.nodes.data(), mesh.wide.blocks.data(), p, hits);
+        occluded_packet(mesh.wide.nodes.data(), mesh.wide.blocks.data(), p, occ);
+        for (std::size_t k = 0; k < packet_width; ++k) {
+            const Hit<float> want = oracle_intersect(all, rays[i + k]);
+            ASSERT_EQ(hits[k].found(), want.found()) << "ray " << i + k;
+            EXPECT_EQ(occ[k], want.found()) << "ray " << i + k;
+            if (want.found()) {
+                EXPECT_TRUE(same_bits(hits[k].t, want.t)) << "ray " << i + k;
+                ++hits_seen;
+            }
+            ++checked;
+        }
+    }
+    EXPECT_GT(checked, 200u);
+    EXPECT_GT(hits_seen, checked / 4);
+}
+
+TEST_F(PacketTest, BatchesGiveTheSameResultsWithPacketsOnAndOff) {
+    const auto tris = spheres_and_soup(5);
+    const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+    // Camera rays (packets), then random rays (single), then a tail that is not a whole group; a bad ray
+    // inside a group sends that group down the single path in intersect_each.
+    std::vector<Ray<float>> rays = camera_rays({0, 0, -18}, {0, 0, 0}, 256, 40, 0.7f);
+    std::mt19937 rng(9);
+    std::normal_distribution<float> g;
+    for (int i = 0; i < 1003; ++i) rays.push_back({{g(rng) * 5, g(rng) * 5, g(rng) * 5}, 0.0f, {g(rng), g(rng), g(rng)}, inf});
+    ThreadPool pool(2);
+    for (std::size_t threads : {1u, 2u}) {
+        BatchOptions on{.threads = threads}, off{.threads = threads, .packets = false};
+        std::vector<Hit<float>> a(rays.size()), b(rays.size());
+        intersect_batch(mesh, std::span<const Ray<float>>(rays), std::span<Hit<float>>(a), &pool, on);
+        intersect_batch(mesh, std::span<const Ray<float>>(rays), std::span<Hit<float>>(b), &pool, off);
+        std::vector<Hit<float>> c(rays.size()), d(rays.size());
+        intersect_each(mesh, rays.size(), [&](std::size_t i) { return rays[i]; },
+                       [&](std::size_t i, const Ray<float>&, const Hit<float>& h) { c[i] = h; }, &pool, on);
+        intersect_each(mesh, rays.size(), [&](std::size_t i) { return rays[i]; },
+                       [&](std::size_t i, const Ray<float>&, const Hit<float>& h) { d[i] = h; }, &pool, off);
+        std::vector<std::uint8_t> oa(rays.size()), ob(rays.size());
+        std::vector<bool> oc(rays.size());
+        bool* oap = reinterpret_cast<bool*>(oa.data());
+        bool* obp = reinterpret_cast<bool*>(ob.data());
+        occluded_batch(mesh, std::span<const Ray<float>>(rays), std::span<bool>(oap, rays.size()), &pool, on);
+        occluded_batch(mesh, std::span<const Ray<float>>(rays), std::span<bool>(obp, rays.size()), &pool, off);
+        occluded_each(mesh, rays.size(), [&](std::size_t i) { return rays[i]; },
+                      [&](std::size_t i, const Ray<float>&, bool o) { oc[i] = o; }, &pool, on);
+        std::size_t found = 0;
+        for (std::size_t i = 0; i < rays.size(); ++i) {
+            expect_same_hit(mesh, tris, rays[i], a[i], b[i], i);
+            expect_same_hit(mesh, tris, rays[i], c[i], d[i], i);
+            expect_same_hit(mesh, tris, rays[i], a[i], d[i], i);
+            EXPECT_EQ(oap[i], obp[i]) << "ray " << i;
+            EXPECT_EQ(oc[i], obp[i]) << "ray " << i;
+            EXPECT_EQ(obp[i], b[i].found()) << "ray " << i;
+            found += b[i].found();
+            if (HasFailure()) return;
+        }
+        EXPECT_GT(found, rays.size() / 4);
+    }
+    // A bad ray in a group of camera rays: still named, and the others are all written.
+    std::vector<Ray<float>> bad(rays.begin(), rays.begin() + 64);
+    bad[21].dir.y = std::nanf("");
+    std::vector<Hit<float>> got(bad.size());
+    std::vector<int> written(bad.size(), 0);
+    try {
+        intersect_each(mesh, bad.size(), [&](std::size_t i) { return bad[i]; },
+                       [&](std::size_t i, const Ray<float>&, const Hit<float>& h) { got[i] = h, ++written[i]; }, &pool);
+        FAIL() << "no error for a NaN direction";
+    } catch (const InputError& e) {
+        EXPECT_EQ(e.index(), 21u);
+    }
+    for (std::size_t i = 0; i < bad.size(); ++i) {
+        EXPECT_EQ(written[i], i == 21 ? 0 : 1) << "ray " << i;
+        if (i != 21) expect_same_hit(mesh, tris, bad[i], got[i], intersect(mesh.wide, bad[i]), i);
+    }
+}
+
+TEST_F(PacketTest, SharedMeshesCameraRaysEqualSingleRays) {
+    std::size_t meshes = 0;
+    for (const char* name : {"bunny", "sponza_crytek", "conference"}) {
+        const auto m = load_shared(name);
+        if (!m) continue;
+        ++meshes;
+        const auto tris = m->triangles();
+        const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+        Aabb<float> box;
+        for (const auto& t : tris) box.extend(t.bounds());
+        const V c = (box.lo + box.hi) * 0.5f, e = box.hi - box.lo;
+        const float spread = packet_origin_spread(mesh.wide.nodes[0]);
+        std::size_t total = 0, packets = 0;
+        // From outside (the scanned meshes) and from inside near the centre (the buildings).
+        for (const V eye : {c + V{0.2f * e.x, 0.1f * e.y, -1.5f * e.z}, c + V{0.05f * e.x, 0.02f * e.y, 0.03f * e.z}}) {
+            const auto rays = camera_rays(eye, c + V{-0.3f * e.x, -0.05f * e.y, 0.4f * e.z}, sanitized_scale(512), 96, 0.9f);
+            total += rays.size() / packet_width;
+            packets += compare_packets(mesh, tris, rays, spread);
+            if (HasFatalFailure()) return;
+        }
+        EXPECT_GT(packets, total / 2) << name;
+    }
+    if (meshes == 0) GTEST_SKIP() << "no shared meshes here (under CI they are required and load_shared throws)";
+}
+
+}  // namespace
