@@ -96,8 +96,9 @@ def build_bench(build_dir: Path) -> Path:
 
 
 def python_rates(vertices, faces, rays, repeats: int, threads: dict) -> dict:
-    """Mrays/s of closest hit through the Python API on the same rays (median of `repeats` after a warm-up):
-    {workload: {"1" | "all": Mrays/s}}, for the Python overhead against the C++ figures of the same run."""
+    """Mrays/s of closest hit through the Python API on the same rays (median of `repeats` after a warm-up),
+    with new result arrays per call and with ``out=`` reusing one Hits: {workload: {"1" | "all": (new, out)}},
+    for the Python overhead against the C++ figures of the same run."""
     import time
 
     import boxwood
@@ -107,13 +108,14 @@ def python_rates(vertices, faces, rays, repeats: int, threads: dict) -> dict:
     for name, origins, directions in rays:
         out[name] = {}
         for key, count in threads.items():
-            bvh.intersect(origins, directions, threads=int(count))
-            times = []
+            hits = bvh.intersect(origins, directions, threads=int(count))
+            times = {"new": [], "out": []}
             for _ in range(repeats):
-                start = time.perf_counter()
-                bvh.intersect(origins, directions, threads=int(count))
-                times.append(time.perf_counter() - start)
-            out[name][key] = len(origins) / sorted(times)[len(times) // 2] / 1e6
+                for how in ("new", "out"):
+                    start = time.perf_counter()
+                    bvh.intersect(origins, directions, threads=int(count), out=hits if how == "out" else None)
+                    times[how].append(time.perf_counter() - start)
+            out[name][key] = tuple(len(origins) / sorted(times[h])[len(times[h]) // 2] / 1e6 for h in ("new", "out"))
     return out
 
 
@@ -174,15 +176,18 @@ def tables(reports: list[dict]) -> str:
     if any("python" in r for r in reports):
         lines += ["", "### Python call overhead (closest hit, the same rays: `bvh.intersect` against the C++ "
                   "batch entry point `intersect_each` of the same run)", "",
-                  "| mesh | workload | rays | threads | C++ Mrays/s | Python Mrays/s | Python / C++ |",
-                  "|---|---|---:|---:|---:|---:|---:|"]
+                  "| mesh | workload | rays | threads | C++ Mrays/s | Python Mrays/s | Python / C++ "
+                  "| Python out= Mrays/s | out= / C++ |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
         for r in reports:
             for w in r["workloads"]:
                 for threads in ("1", "all"):
-                    cpp, py = w["closest"][threads].get("batch"), r.get("python", {}).get(w["name"], {}).get(threads)
+                    cpp = w["closest"][threads].get("batch")
+                    py, py_out = r.get("python", {}).get(w["name"], {}).get(threads, (None, None))
                     rel = py / cpp if (py and cpp) else None
+                    rel_out = py_out / cpp if (py_out and cpp) else None
                     lines.append(f"| {r['mesh']} | {w['name']} | {w['rays']:.0f} | {r['threads'][threads]:.0f} "
-                                 f"| {_f(cpp)} | {_f(py)} | {_f(rel)} |")
+                                 f"| {_f(cpp)} | {_f(py)} | {_f(rel)} | {_f(py_out)} | {_f(rel_out)} |")
     lines += ["", "### Build ms (from vertex and index arrays; boxwood default recipe vs Embree MEDIUM)", "",
               "| mesh | tris | threads | boxwood | Embree | ratio |", "|---|---:|---:|---:|---:|---:|"]
     for r in reports:

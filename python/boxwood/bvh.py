@@ -76,6 +76,25 @@ class Hits:
         return f"Hits(n={len(self)}, hits={int(self.hit.sum())})"
 
 
+def _check_out(a, name: str, shape: tuple, dtype) -> None:
+    """Raises ValueError unless `a` is a C-contiguous writable NumPy array of `shape` and `dtype`."""
+    if not isinstance(a, np.ndarray):
+        raise ValueError(f"{name} must be a NumPy array, got {type(a).__name__}")
+    if a.dtype != np.dtype(dtype) or a.shape != shape:
+        raise ValueError(f"{name} must be a {np.dtype(dtype)} array of shape {shape}, got {a.dtype} {a.shape}")
+    if not (a.flags.c_contiguous and a.flags.writeable):
+        raise ValueError(f"{name} must be C-contiguous and writable")
+
+
+def _out_array(out: Hits, field: str, shape: tuple, dtype, make: bool = False) -> np.ndarray:
+    """out.<field>, checked to take a batch's results; a new array when it is None and `make`."""
+    a = getattr(out, field)
+    if a is None and make:
+        return np.empty(shape, dtype)
+    _check_out(a, f"out.{field}", shape, dtype)
+    return a
+
+
 def _as_array(a, name: str) -> np.ndarray:
     """A NumPy view of ``a`` without copying: NumPy arrays as they are, DLPack producers (PyTorch CPU tensors,
     JAX, CuPy host arrays, Open3D tensors) through ``np.from_dlpack``, anything else through the buffer protocol
@@ -309,7 +328,8 @@ class BVH:
         return o, d, _interval(tmin, len(o), "tmin"), _interval(tmax, len(o), "tmax")
 
     def intersect(self, origins, directions=None, tmin=0.0, tmax=np.inf, threads: int | None = None,
-                  stats: bool = False, want_point: bool = False, want_normal: bool = False) -> Hits:
+                  stats: bool = False, want_point: bool = False, want_normal: bool = False,
+                  out: Hits | None = None) -> Hits:
         """Closest hit of each ray origin + t * direction, t in (tmin, tmax).
 
         Args:
@@ -321,36 +341,58 @@ class BVH:
             threads: None for the whole pool, 1 for the calling thread only, k for at most k threads.
             stats: also return per-ray ``nodes_visited`` and ``prims_tested``.
             want_point, want_normal: also return (n, 3) hit points and unit geometric normals.
+            out: a :class:`Hits` of n rays (from an earlier call, say) to write into instead of new arrays, for
+                a loop that traces batch after batch: its ``t``, ``prim_id``, ``u``, ``v`` (and ``point`` /
+                ``normal`` when asked for; new ones are made where it has none) must be C-contiguous, writable
+                NumPy arrays of the tree's dtype (int32 for ``prim_id``) and the right shape. It is returned.
+                This saves allocating 16 bytes a ray (float32) and the page faults of first writing them,
+                which on camera rays is a tenth of the call.
 
         Returns:
             :class:`Hits`: ``t`` (inf on a miss), ``prim_id`` (int32, -1 on a miss), ``u``, ``v`` in the
             tree's dtype, and the fields asked for.
 
         Raises:
-            ValueError naming the first ray with a non-finite origin or direction or a zero direction.
+            ValueError naming the first ray with a non-finite origin or direction or a zero direction, or the
+            first field of ``out`` that does not fit.
 
         The GIL is released while the rays are traced.
         """
         o, d, lo, hi = self._rays(origins, directions, tmin, tmax)
         n = len(o)
         ft = self.dtype
-        t, u, v = np.empty(n, ft), np.empty(n, ft), np.empty(n, ft)
-        prim = np.empty(n, np.int32)
+        if out is None:
+            t, u, v = np.empty(n, ft), np.empty(n, ft), np.empty(n, ft)
+            prim = np.empty(n, np.int32)
+            point = np.empty((n, 3), ft) if want_point else None
+            normal = np.empty((n, 3), ft) if want_normal else None
+        else:
+            if not isinstance(out, Hits):
+                raise TypeError(f"out must be a boxwood.Hits, got {type(out).__name__}")
+            t, prim, u, v = (_out_array(out, k, (n,), np.int32 if k == "prim_id" else ft)
+                             for k in ("t", "prim_id", "u", "v"))
+            point = _out_array(out, "point", (n, 3), ft, True) if want_point else None
+            normal = _out_array(out, "normal", (n, 3), ft, True) if want_normal else None
         counters = np.zeros((n, 2), np.uint32) if stats else None
-        point = np.empty((n, 3), ft) if want_point else None
-        normal = np.empty((n, 3), ft) if want_normal else None
         self._impl.intersect(o, d, lo, hi, t, prim, u, v, _threads(threads), counters, point, normal)
-        if stats:
-            return Hits(t, prim, u, v, point, normal, counters[:, 0].copy(), counters[:, 1].copy())
-        return Hits(t, prim, u, v, point, normal)
+        visited, tested = (counters[:, 0].copy(), counters[:, 1].copy()) if stats else (None, None)
+        if out is None:
+            return Hits(t, prim, u, v, point, normal, visited, tested)
+        out.point, out.normal, out.nodes_visited, out.prims_tested = point, normal, visited, tested
+        return out
 
-    def occluded(self, origins, directions=None, tmin=0.0, tmax=np.inf, threads: int | None = None) -> np.ndarray:
+    def occluded(self, origins, directions=None, tmin=0.0, tmax=np.inf, threads: int | None = None,
+                 out: np.ndarray | None = None) -> np.ndarray:
         """Whether anything lies on each ray within (tmin, tmax): an (n,) bool array.
 
-        Stops at the first hit found, so it is faster than ``intersect``. Arguments as for ``intersect``.
+        Stops at the first hit found, so it is faster than ``intersect``. Arguments as for ``intersect``;
+        ``out``, when given, is a C-contiguous writable (n,) bool array to write into, and is returned.
         """
         o, d, lo, hi = self._rays(origins, directions, tmin, tmax)
-        out = np.empty(len(o), np.bool_)
+        if out is None:
+            out = np.empty(len(o), np.bool_)
+        else:
+            _check_out(out, "out", (len(o),), np.bool_)
         self._impl.occluded(o, d, lo, hi, out, _threads(threads), None)
         return out
 

@@ -241,11 +241,13 @@ public:
         // Rays are read from the caller's arrays, checked, traced (the 8-wide SIMD kernel for float, chosen once)
         // and written out in one pass, with no gathered copy of the rays or the hits (for cheap rays, such as
         // camera rays that mostly miss, those copies and a separate checking pass are a visible share).
-        intersect_each<T>(mesh, n, rays, [&](std::size_t i, const Ray<T>& ray, const Hit<T>& h) {
-            t.data()[i] = h.t;
-            prim.data()[i] = h.found() ? std::int32_t(h.prim) : -1;
-            u.data()[i] = h.u;
-            v.data()[i] = h.v;
+        T *const t_out = t.data(), *const u_out = u.data(), *const v_out = v.data();
+        std::int32_t* const prim_out = prim.data();
+        auto write = [&](std::size_t i, const Ray<T>& ray, const Hit<T>& h) {
+            t_out[i] = h.t;
+            prim_out[i] = h.found() ? std::int32_t(h.prim) : -1;
+            u_out[i] = h.u;
+            v_out[i] = h.v;
             if (pts) {
                 const Vec3<T> p = h.found() ? ray.org + ray.dir * h.t : Vec3<T>{nan};
                 pts[3 * i] = p.x, pts[3 * i + 1] = p.y, pts[3 * i + 2] = p.z;
@@ -259,7 +261,8 @@ public:
                 }
                 nrm[3 * i] = g.x, nrm[3 * i + 1] = g.y, nrm[3 * i + 2] = g.z;
             }
-        }, lease.get(), options, c);
+        };
+        with_rays(rays, [&](const auto& ray_at) { intersect_each<T>(mesh, n, ray_at, write, lease.get(), options, c); });
     }
 
     void occluded(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin, const AnyArray& tmax,
@@ -273,8 +276,11 @@ public:
         const std::shared_ptr<MeshState<T>> state = snapshot();
         const MeshBvh<T>& mesh = state->mesh;
         nb::gil_scoped_release release;
-        occluded_each<T>(mesh, n, rays, [&](std::size_t i, const Ray<T>&, bool o) { out.data()[i] = o; }, lease.get(),
-                         options, c);
+        bool* result = out.data();
+        with_rays(rays, [&](const auto& ray_at) {
+            occluded_each<T>(mesh, n, ray_at, [result](std::size_t i, const Ray<T>&, bool o) { result[i] = o; }, lease.get(),
+                             options, c);
+        });
     }
 
     nb::dict stats(bool overlap) {
@@ -421,6 +427,37 @@ public:
             return {{o(i, 0), o(i, 1), o(i, 2)}, lo(i), {d(i, 0), d(i, 1), d(i, 2)}, hi(i)};
         }
     };
+    // The common case read without a dtype switch per element (float32 trees): float32 origins and directions
+    // with each row's three floats adjacent (any row stride), tmin and tmax float32 arrays or broadcast scalars.
+    struct FloatRays {
+        const std::uint8_t *o, *d, *lo, *hi;
+        std::int64_t so, sd, slo, shi;  // strides in bytes
+        Ray<T> operator()(std::size_t i) const {
+            const auto* a = reinterpret_cast<const float*>(o + std::int64_t(i) * so);
+            const auto* b = reinterpret_cast<const float*>(d + std::int64_t(i) * sd);
+            return {{a[0], a[1], a[2]}, *reinterpret_cast<const float*>(lo + std::int64_t(i) * slo),
+                    {b[0], b[1], b[2]}, *reinterpret_cast<const float*>(hi + std::int64_t(i) * shi)};
+        }
+    };
+    // Calls f(ray_at) with FloatRays where they apply and the general RayViews otherwise.
+    template <class F>
+    static void with_rays(const RayViews& r, F&& f) {
+        if constexpr (std::is_same_v<T, float>) {
+            // A broadcast scalar (stride 0, float64 from a Python float) is read once, as RayViews reads it,
+            // and the fast view points at that float.
+            float lo_value = 0, hi_value = 0;
+            const bool lo_ok = !r.lo.f64 || r.lo.s0 == 0, hi_ok = !r.hi.f64 || r.hi.s0 == 0;
+            if (r.o.kind == Kind::f32 && r.d.kind == Kind::f32 && r.o.s1 == 4 && r.d.s1 == 4 && lo_ok && hi_ok && r.n > 0) {
+                const std::uint8_t* lo = r.lo.data;
+                const std::uint8_t* hi = r.hi.data;
+                if (r.lo.f64) lo_value = r.lo(0), lo = reinterpret_cast<const std::uint8_t*>(&lo_value);
+                if (r.hi.f64) hi_value = r.hi(0), hi = reinterpret_cast<const std::uint8_t*>(&hi_value);
+                return f(FloatRays{r.o.data, r.d.data, lo, hi, r.o.s0, r.d.s0, r.lo.s0, r.hi.s0});
+            }
+        }
+        f(r);
+    }
+
     static RayViews ray_views(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
                               const AnyArray& tmax) {
         const auto o = view_n3<T>(origins, "origins", true);

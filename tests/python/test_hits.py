@@ -55,3 +55,56 @@ def test_fields_misses_indexing_and_to_dict():
     with pytest.raises(IndexError):
         h[3]
     assert "hits=2" in repr(h)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_out_reuses_the_callers_arrays(dtype):
+    V, F = GENERATED["soup"](1500)
+    bvh = boxwood.BVH(V.astype(dtype), F)
+    o, d = random_rays(V, 500, seed=5)
+    fresh = bvh.intersect(o, d, want_point=True)
+    out = bvh.intersect(o[::-1].copy(), d[::-1].copy())  # other rays' results, to be overwritten
+    arrays = (out.t, out.prim_id, out.u, out.v)
+    got = bvh.intersect(o, d, want_point=True, out=out)
+    assert got is out
+    assert all(a is b for a, b in zip((got.t, got.prim_id, got.u, got.v), arrays))
+    for k in ("t", "prim_id", "u", "v", "point"):
+        np.testing.assert_array_equal(getattr(got, k), getattr(fresh, k), err_msg=k)
+    assert (fresh.prim_id >= 0).sum() > 50
+    # Asked for again, point is written in place too; stats come back as new arrays.
+    point = got.point
+    again = bvh.intersect(o, d, want_point=True, stats=True, out=out)
+    assert again.point is point and again.nodes_visited is not None and again.nodes_visited.sum() > 0
+    occ = np.zeros(len(o), np.bool_)
+    assert bvh.occluded(o, d, out=occ) is occ
+    np.testing.assert_array_equal(occ, fresh.prim_id >= 0)
+
+
+def test_out_that_does_not_fit_names_the_field():
+    V, F = GENERATED["soup"](300)
+    bvh = boxwood.BVH(V, F)
+    o, d = random_rays(V, 64, seed=1)
+    good = bvh.intersect(o, d)
+    before = good.t.copy()
+
+    def broken(field, value):
+        h = boxwood.Hits(good.t, good.prim_id, good.u, good.v)
+        setattr(h, field, value)
+        return h
+
+    cases = {
+        "out.t": broken("t", np.empty(64, np.float64)),  # wrong dtype
+        "out.prim_id": broken("prim_id", np.empty(63, np.int32)),  # wrong length
+        "out.u": broken("u", np.empty(128, np.float32)[::2]),  # not contiguous
+        "out.v": broken("v", np.frombuffer(bytes(256), np.float32)),  # read-only
+    }
+    for field, out in cases.items():
+        with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+            bvh.intersect(o, d, out=out)
+    with pytest.raises(ValueError, match="out.point"):
+        bvh.intersect(o, d, want_point=True, out=broken("point", np.empty((64, 2), np.float32)))
+    with pytest.raises(TypeError, match="boxwood.Hits"):
+        bvh.intersect(o, d, out={"t": good.t})
+    with pytest.raises(ValueError, match="out"):
+        bvh.occluded(o, d, out=np.empty(64, np.uint8))
+    np.testing.assert_array_equal(good.t, before)  # nothing was written by the calls that failed

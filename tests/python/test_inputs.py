@@ -143,6 +143,42 @@ def test_rays_as_one_n6_array():
         bvh.intersect(o)
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_every_ray_layout_and_interval_form_gives_the_same_hits(dtype):
+    # float32 rows with scalar or array intervals take a direct read; every other form (float64 rays, rows
+    # whose floats are not adjacent, float64 interval arrays) the general one: the hits must not differ.
+    V, F = GENERATED["soup"](2000)
+    bvh = boxwood.BVH(V.astype(dtype), F)
+    o, d = random_rays(V, 700, seed=11)
+    o, d = o.astype(np.float32), d.astype(np.float32)
+    unbounded = bvh.intersect(o, d)
+    # Every other ray that hits stops halfway to its hit; the rest start a little ahead.
+    half = (np.arange(len(o)) % 2 == 0) & (unbounded.prim_id >= 0)
+    hi = np.where(half, unbounded.t * 0.5, np.inf).astype(np.float32)
+    lo = np.where(half, 0.0, 0.01).astype(np.float32)
+    ref = bvh.intersect(o.astype(np.float64), d.astype(np.float64), lo.astype(np.float64), hi.astype(np.float64))
+    assert (ref.prim_id >= 0).sum() > 50 and (unbounded.prim_id >= 0).sum() > (ref.prim_id >= 0).sum() + 50
+    fortran_o, fortran_d = np.asfortranarray(o), np.asfortranarray(d)  # rows' floats not adjacent
+    forms = {
+        "float32 arrays": (o, d, lo, hi),
+        "float32, float64 interval arrays": (o, d, lo.astype(np.float64), hi.astype(np.float64)),
+        "Fortran order": (fortran_o, fortran_d, lo, hi),
+        "(n, 6) rows": (np.concatenate([o, d], 1), None, lo, hi),
+    }
+    for name, (a, b, t0, t1) in forms.items():
+        _same_hits(bvh.intersect(a, b, t0, t1), ref)
+        assert np.array_equal(bvh.occluded(a, b, t0, t1), ref.prim_id >= 0), name
+    # Scalar intervals, as Python floats (float64) and as float32 scalars, in either layout.
+    # Values a float32 holds exactly, so that the float32 scalars are the same interval.
+    far = float(np.float32(np.median(unbounded.t[unbounded.prim_id >= 0])))
+    full = bvh.intersect(o.astype(np.float64), d.astype(np.float64), 0.125, far)
+    assert 50 < (full.prim_id >= 0).sum() < (unbounded.prim_id >= 0).sum()
+    for t0, t1 in ((0.125, far), (np.float32(0.125), np.float32(far))):
+        for a, b in ((o, d), (fortran_o, fortran_d)):
+            _same_hits(bvh.intersect(a, b, t0, t1), full)
+            assert np.array_equal(bvh.occluded(a, b, t0, t1), full.prim_id >= 0)
+
+
 def test_float64_tree_keeps_precision_far_from_the_origin():
     """Unit triangles 1e7 away from the origin: float32 spacing there is 1, so a float32 tree cannot even
     place them; the float64 tree agrees with a float64 brute force to ~1e-9 relative."""
