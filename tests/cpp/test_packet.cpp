@@ -131,9 +131,12 @@ TEST_F(PacketTest, MakePacketTakesCoherentRaysOnly) {
         }
     }
     // Rays of every octant, and ones whose largest axis (the watertight permutation) differs lane to lane.
-    for (const V d : {V{1, 2, 3}, V{-1, 2, 3}, V{1, -2, 3}, V{1, 2, -3}, V{-3, -2, -1}, V{2, -3, 1}, V{-1, 1.001f, -1}}) {
+    // Ties between components (largest_axis takes x, then y) where the lanes' directions are equal.
+    for (const V d : {V{1, 2, 3}, V{-1, 2, 3}, V{1, -2, 3}, V{1, 2, -3}, V{-3, -2, -1}, V{2, -3, 1}, V{-1, 1.001f, -1},
+                      V{2, 2, 1}, V{-2, 1, -2}, V{1, -3, 3}, V{-1, -1, -1}})
+    for (const float step : {0.0f, 0.001f}) {
         std::vector<Ray<float>> r(packet_width);
-        for (std::size_t k = 0; k < packet_width; ++k) r[k] = {{1, 2, 3}, 0.5f, d + V{1, 1, 1} * (0.001f * float(k) * (d.x > 0 ? 1.0f : -1.0f)), 9.0f};
+        for (std::size_t k = 0; k < packet_width; ++k) r[k] = {{1, 2, 3}, 0.5f, d + V{1, 1, 1} * (step * float(k) * (d.x > 0 ? 1.0f : -1.0f)), 9.0f};
         RayPacket q;
         ASSERT_TRUE(make_packet(r.data(), 0.0f, q)) << d.x << " " << d.y << " " << d.z;
         for (std::size_t k = 0; k < packet_width; ++k) {
@@ -179,7 +182,8 @@ TEST_F(PacketTest, CameraRaysEqualSingleRaysOnGeneratedScenes) {
         const float spread = packet_origin_spread(mesh.wide.nodes[0]);
         std::size_t total = 0, packets = 0;
         for (const V eye : {V{0, 0, -20}, V{3, 7, 11}, V{0.3f, 0.2f, 0.1f}, V{-15, -2, 1}}) {
-            std::vector<Ray<float>> rays = camera_rays(eye, {0.5f, 0.1f, 0}, sanitized_scale(256), 64, 0.7f);
+            // Sanitizers trace fewer rows, not narrower ones: eight pixels of a narrower image are too far apart to make packets.
+            std::vector<Ray<float>> rays = camera_rays(eye, {0.5f, 0.1f, 0}, 256, sanitized_scale(64), 0.7f);
             // Varied intervals: some rays start ahead of the eye, some stop short, some start behind.
             for (std::size_t i = 0; i < rays.size(); ++i) {
                 if (i % 5 == 1) rays[i].tmin = 4.0f;
@@ -312,7 +316,7 @@ TEST_F(PacketTest, SharedMeshesCameraRaysEqualSingleRays) {
         std::size_t total = 0, packets = 0;
         // From outside (the scanned meshes) and from inside near the centre (the buildings).
         for (const V eye : {c + V{0.2f * e.x, 0.1f * e.y, -1.5f * e.z}, c + V{0.05f * e.x, 0.02f * e.y, 0.03f * e.z}}) {
-            const auto rays = camera_rays(eye, c + V{-0.3f * e.x, -0.05f * e.y, 0.4f * e.z}, sanitized_scale(512), 96, 0.9f);
+            const auto rays = camera_rays(eye, c + V{-0.3f * e.x, -0.05f * e.y, 0.4f * e.z}, 512, sanitized_scale(96), 0.9f);
             total += rays.size() / packet_width;
             packets += compare_packets(mesh, tris, rays, spread);
             if (HasFatalFailure()) return;

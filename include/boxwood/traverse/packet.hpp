@@ -24,6 +24,7 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 
 #include "boxwood/build/config.hpp"
@@ -144,22 +145,27 @@ BOXWOOD_TARGET_AVX2 inline bool make_packet_avx2(const Ray<float>* rays, float m
     p.tmin_lo = hmin(r[3]);
     _mm256_store_ps(p.tmin, r[3]);
     _mm256_store_ps(p.tmax, r[7]);
-    // WatertightRay, lane by lane for the permutation and in lanes for the divisions (the same divisions,
-    // so the same bits: sz = 1 / d[kz] is inv[kz]).
-    alignas(32) float d[3][packet_width], dkx[packet_width], dky[packet_width], dkz[packet_width];
-    for (int a = 0; a < 3; ++a) _mm256_store_ps(d[a], r[4 + a]);
-    for (std::size_t k = 0; k < packet_width; ++k) {
-        const Vec3<float> dir{d[0][k], d[1][k], d[2][k]};
-        const int kz = int(largest_axis(abs(dir)));
-        int kx = (kz + 1) % 3, ky = (kx + 1) % 3;
-        if (dir[std::size_t(kz)] < 0.0f) std::swap(kx, ky);
-        p.kx[k] = kx, p.ky[k] = ky, p.kz[k] = kz;
-        dkx[k] = dir[std::size_t(kx)], dky[k] = dir[std::size_t(ky)], dkz[k] = dir[std::size_t(kz)];
-    }
-    const __m256 vz = _mm256_load_ps(dkz);
-    _mm256_store_ps(p.sx, _mm256_div_ps(_mm256_load_ps(dkx), vz));
-    _mm256_store_ps(p.sy, _mm256_div_ps(_mm256_load_ps(dky), vz));
-    _mm256_store_ps(p.sz, _mm256_div_ps(one, vz));
+    // WatertightRay's permutation and shear in lanes: kz the largest |d| (largest_axis's ties: x, then y),
+    // kx and ky the next two (swapped when d[kz] < 0), and the same divisions (so the same bits: sz = 1 / d[kz]).
+    const __m256 sign = _mm256_set1_ps(-0.0f);
+    const __m256 ax = _mm256_andnot_ps(sign, r[4]), ay = _mm256_andnot_ps(sign, r[5]), az = _mm256_andnot_ps(sign, r[6]);
+    const __m256 xy = _mm256_cmp_ps(ax, ay, _CMP_GE_OQ), xz = _mm256_cmp_ps(ax, az, _CMP_GE_OQ),
+                 yz = _mm256_cmp_ps(ay, az, _CMP_GE_OQ);
+    const __m256 z0 = _mm256_and_ps(xy, xz), z1 = _mm256_andnot_ps(xy, yz);  // kz = 0, kz = 1 (else 2)
+    auto pick = [&](__m256 if2, __m256 if1, __m256 if0) { return _mm256_blendv_ps(_mm256_blendv_ps(if2, if1, z1), if0, z0); };
+    const __m256 dkz = pick(r[6], r[5], r[4]);
+    const __m256 neg = _mm256_cmp_ps(dkz, zero, _CMP_LT_OQ);
+    const __m256 dkx0 = pick(r[4], r[6], r[5]), dky0 = pick(r[5], r[4], r[6]);
+    const __m256 dkx = _mm256_blendv_ps(dkx0, dky0, neg), dky = _mm256_blendv_ps(dky0, dkx0, neg);
+    auto axis = [](float a) { return _mm256_set1_ps(a); };
+    const __m256 kz = pick(axis(2), axis(1), axis(0));
+    const __m256 kx0 = pick(axis(0), axis(2), axis(1)), ky0 = pick(axis(1), axis(0), axis(2));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(p.kz), _mm256_cvttps_epi32(kz));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(p.kx), _mm256_cvttps_epi32(_mm256_blendv_ps(kx0, ky0, neg)));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(p.ky), _mm256_cvttps_epi32(_mm256_blendv_ps(ky0, kx0, neg)));
+    _mm256_store_ps(p.sx, _mm256_div_ps(dkx, dkz));
+    _mm256_store_ps(p.sy, _mm256_div_ps(dky, dkz));
+    _mm256_store_ps(p.sz, _mm256_div_ps(one, dkz));
     return true;
 }
 }  // namespace detail
@@ -288,7 +294,7 @@ BOXWOOD_TARGET_AVX2 void packet_kernel(const WideNode<8>* nodes, const TriangleB
         std::uint32_t parent;  // the node holding this child's box, and its lane
         std::uint32_t lane;
     };
-    Entry stack[(N - 1) * (max_tree_depth + 1)];
+    Entry stack[(N - 1) * (max_tree_depth + 1) + N];  // + N: room for the fixed-size copy below
     std::size_t size = 0;
     Entry cur{0, 0.0f, 0, 0};  // the root: always an inner node
     for (;;) {
@@ -315,7 +321,8 @@ BOXWOOD_TARGET_AVX2 void packet_kernel(const WideNode<8>* nodes, const TriangleB
                     for (; j > 0 && order[j - 1].t < e.t; --j) order[j] = order[j - 1];
                     order[j] = e;
                 }
-                for (std::size_t j = 0; j + 1 < k; ++j) stack[size++] = order[j];
+                std::memcpy(stack + size, order, sizeof order);  // one fixed-size copy; the first k - 1 count
+                size += k - 1;
                 cur = order[k - 1];
                 continue;
             }

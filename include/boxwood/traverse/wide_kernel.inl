@@ -69,8 +69,9 @@ BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blo
         float t;
     };
     // Each visited inner node pushes at most N - 1 children and the path holds at most max_tree_depth + 1
-    // nodes (the collapse checks the depth), so the stack never holds more than this.
-    Entry stack[(N - 1) * (max_tree_depth + 1)];
+    // nodes (the collapse checks the depth), so the stack never holds more than (N - 1) (depth + 1) entries;
+    // N more leave room for the fixed-size copy of a node's sorted children below.
+    Entry stack[(N - 1) * (max_tree_depth + 1) + N];
     std::size_t size = 0;
     std::uint32_t word = 0;  // the root: always an inner node
     for (;;) {
@@ -107,7 +108,10 @@ BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blo
                     for (; j > 0 && hits[j - 1].t < e.t; --j) hits[j] = hits[j - 1];
                     hits[j] = e;
                 }
-                for (std::size_t j = 0; j + 1 < k; ++j) stack[size++] = hits[j];
+                // All N entries in one fixed-size copy (a loop of k - 1 becomes a slow `rep movs`); only the
+                // first k - 1 count.
+                std::memcpy(stack + size, hits, sizeof hits);
+                size += k - 1;
                 word = hits[k - 1].word;
                 continue;
             }
