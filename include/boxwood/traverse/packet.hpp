@@ -102,6 +102,11 @@ BOXWOOD_TARGET_AVX2 inline void transpose_rays(const Ray<float>* rays, __m256 r[
     }
 }
 
+// Lane by lane: if0 where z0 (kz = 0), else if1 where z1 (kz = 1), else if2.
+BOXWOOD_TARGET_AVX2 inline __m256 pick_axis(__m256 z0, __m256 z1, __m256 if2, __m256 if1, __m256 if0) {
+    return _mm256_blendv_ps(_mm256_blendv_ps(if2, if1, z1), if0, z0);
+}
+
 BOXWOOD_TARGET_AVX2 inline bool make_packet_avx2(const Ray<float>* rays, float max_origin_spread, RayPacket& p) {
     // First the cheap refusal that incoherent rays meet: the directions' signs differ (bits 4-6 of a ray's
     // eight floats).
@@ -152,14 +157,14 @@ BOXWOOD_TARGET_AVX2 inline bool make_packet_avx2(const Ray<float>* rays, float m
     const __m256 xy = _mm256_cmp_ps(ax, ay, _CMP_GE_OQ), xz = _mm256_cmp_ps(ax, az, _CMP_GE_OQ),
                  yz = _mm256_cmp_ps(ay, az, _CMP_GE_OQ);
     const __m256 z0 = _mm256_and_ps(xy, xz), z1 = _mm256_andnot_ps(xy, yz);  // kz = 0, kz = 1 (else 2)
-    auto pick = [&](__m256 if2, __m256 if1, __m256 if0) { return _mm256_blendv_ps(_mm256_blendv_ps(if2, if1, z1), if0, z0); };
-    const __m256 dkz = pick(r[6], r[5], r[4]);
+    // (No lambdas here: they would not carry the function's target attribute.)
+    const __m256 dkz = pick_axis(z0, z1, r[6], r[5], r[4]);
     const __m256 neg = _mm256_cmp_ps(dkz, zero, _CMP_LT_OQ);
-    const __m256 dkx0 = pick(r[4], r[6], r[5]), dky0 = pick(r[5], r[4], r[6]);
+    const __m256 dkx0 = pick_axis(z0, z1, r[4], r[6], r[5]), dky0 = pick_axis(z0, z1, r[5], r[4], r[6]);
     const __m256 dkx = _mm256_blendv_ps(dkx0, dky0, neg), dky = _mm256_blendv_ps(dky0, dkx0, neg);
-    auto axis = [](float a) { return _mm256_set1_ps(a); };
-    const __m256 kz = pick(axis(2), axis(1), axis(0));
-    const __m256 kx0 = pick(axis(0), axis(2), axis(1)), ky0 = pick(axis(1), axis(0), axis(2));
+    const __m256 a0 = _mm256_setzero_ps(), a1 = _mm256_set1_ps(1.0f), a2 = _mm256_set1_ps(2.0f);
+    const __m256 kz = pick_axis(z0, z1, a2, a1, a0);
+    const __m256 kx0 = pick_axis(z0, z1, a0, a2, a1), ky0 = pick_axis(z0, z1, a1, a0, a2);
     _mm256_storeu_si256(reinterpret_cast<__m256i*>(p.kz), _mm256_cvttps_epi32(kz));
     _mm256_storeu_si256(reinterpret_cast<__m256i*>(p.kx), _mm256_cvttps_epi32(_mm256_blendv_ps(kx0, ky0, neg)));
     _mm256_storeu_si256(reinterpret_cast<__m256i*>(p.ky), _mm256_cvttps_epi32(_mm256_blendv_ps(ky0, kx0, neg)));
