@@ -190,7 +190,8 @@ void trace_boxwood(const BoxwoodScene& scene, Query query, std::span<const Ray<f
 }
 
 // The batch entry point (intersect_each / occluded_each, one thread: the caller's partition is the harness's),
-// which traces groups of eight coherent rays as packets (traverse/packet.hpp) and the others alone.
+// which traces groups of eight coherent rays as packets (traverse/packet.hpp) and the others alone. NO_PACKETS
+// set in the environment turns packets off (an A/B of the packets against the entry point's own cost).
 void trace_boxwood_batch(const BoxwoodScene& scene, Query query, std::span<const Ray<float>> rays, std::size_t begin,
                          std::size_t end, Results& out) {
     // Groups of eight start at multiples of eight whatever the thread partition, so that the results (the prim
@@ -199,7 +200,7 @@ void trace_boxwood_batch(const BoxwoodScene& scene, Query query, std::span<const
         trace_boxwood_batch(scene, query, rays, begin, aligned, out);
         begin = aligned;
     }
-    const boxwood::BatchOptions one{.threads = 1};
+    const boxwood::BatchOptions one{.threads = 1, .packets = std::getenv("NO_PACKETS") == nullptr};
     auto ray_at = [&](std::size_t i) { return rays[begin + i]; };
     if (query == Query::closest) {
         boxwood::intersect_each(scene, end - begin, ray_at, [&](std::size_t i, const Ray<float>&, const boxwood::Hit<float>& hit) {
