@@ -136,37 +136,33 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, 
         throw std::invalid_argument("counters must have one entry per ray");
     using Result = decltype(trace(std::declval<const Ray<T>&>(), static_cast<TraversalCounters*>(nullptr)));
     std::atomic<std::size_t> first_bad{InputError::npos};
-    auto one = [&](std::size_t i, const Ray<T>& ray) {
-        if (bad_ray(ray)) {
-            std::size_t seen = first_bad.load(std::memory_order_relaxed);
-            while (i < seen && !first_bad.compare_exchange_weak(seen, i, std::memory_order_relaxed)) {}
-            return;
-        }
+    auto traced = [&](std::size_t i, const Ray<T>& ray) {
         TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
         if (c) *c = {};
         write(i, ray, trace(ray, c));
     };
+    auto one = [&](std::size_t i, const Ray<T>& ray) {
+        if (!bad_ray(ray)) return traced(i, ray);
+        std::size_t seen = first_bad.load(std::memory_order_relaxed);
+        while (i < seen && !first_bad.compare_exchange_weak(seen, i, std::memory_order_relaxed)) {}
+    };
     parallel_for(pool, 0, count, options.chunk, [&](std::size_t b, std::size_t e) {
-        std::size_t i = b;
-        if (packets) {
-            // A chunk whose first groups make no packet (incoherent rays) stops trying.
-            for (std::size_t tries = 0, made = 0; i + packet_width <= e && (made > 0 || tries < 4); i += packet_width, ++tries) {
-                Ray<T> rays[packet_width];
-                bool good = true;
-                for (std::size_t k = 0; k < packet_width; ++k) {
-                    rays[k] = ray_at(i + k);
-                    good = good && !bad_ray(rays[k]);
-                }
-                Result results[packet_width];
-                if (good && packet(rays, results)) {
-                    ++made;
-                    for (std::size_t k = 0; k < packet_width; ++k) write(i + k, rays[k], results[k]);
-                } else {
-                    for (std::size_t k = 0; k < packet_width; ++k) one(i + k, rays[k]);
-                }
+        for_each_group(b, e, packets, [&](std::size_t i) {
+            Ray<T> rays[packet_width];
+            bool good = true;
+            for (std::size_t k = 0; k < packet_width; ++k) {
+                rays[k] = ray_at(i + k);
+                good = good && !bad_ray(rays[k]);
             }
-        }
-        for (; i < e; ++i) one(i, ray_at(i));
+            Result results[packet_width];
+            if (good && packet(rays, results)) {
+                for (std::size_t k = 0; k < packet_width; ++k) write(i + k, rays[k], results[k]);
+                return true;
+            }
+            // Checked already: only a group with a bad ray checks each again, to find which.
+            for (std::size_t k = 0; k < packet_width; ++k) good ? traced(i + k, rays[k]) : one(i + k, rays[k]);
+            return false;
+        }, [&](std::size_t i) { one(i, ray_at(i)); });
     }, options.threads);
     if (const std::size_t bad = first_bad.load(); bad != InputError::npos) throw_bad_ray<T>(bad, ray_at(bad));
 }

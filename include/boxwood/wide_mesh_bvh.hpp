@@ -206,28 +206,23 @@ void intersect_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> r
         throw std::invalid_argument("intersect_batch: output spans must match the ray count");
     const WideKernel<Node> kernel = wide_kernel<Node, false>(isa);
     const float spread = detail::batch_packet_spread(bvh, options, counters, isa);
+    auto single = [&](std::size_t i) {
+        TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
+        if (c) *c = {};
+        hits[i] = {};
+        if (!bvh.empty()) kernel(bvh.nodes.data(), bvh.blocks.data(), rays[i], hits[i], c);
+    };
     parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
-        std::size_t i = b;
-        if constexpr (std::is_same_v<Node, WideNode<8>>) {
-            if (spread >= 0.0f)
-                for (std::size_t tries = 0, made = 0; i + packet_width <= e && (made > 0 || tries < 4); i += packet_width, ++tries) {
-                    if (RayPacket p; make_packet(&rays[i], spread, p)) {
-                        ++made;
-                        intersect_packet(bvh.nodes.data(), bvh.blocks.data(), p, &hits[i]);
-                        continue;
-                    }
-                    for (std::size_t k = i; k < i + packet_width; ++k) {
-                        hits[k] = {};
-                        kernel(bvh.nodes.data(), bvh.blocks.data(), rays[k], hits[k], nullptr);
-                    }
+        for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
+            if constexpr (std::is_same_v<Node, WideNode<8>>) {
+                if (RayPacket p; make_packet(&rays[i], spread, p)) {
+                    intersect_packet(bvh.nodes.data(), bvh.blocks.data(), p, &hits[i]);
+                    return true;
                 }
-        }
-        for (; i < e; ++i) {
-            TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
-            if (c) *c = {};
-            hits[i] = {};
-            if (!bvh.empty()) kernel(bvh.nodes.data(), bvh.blocks.data(), rays[i], hits[i], c);
-        }
+            }
+            for (std::size_t k = i; k < i + packet_width; ++k) single(k);
+            return false;
+        }, single);
     }, options.threads);
 }
 
@@ -240,30 +235,23 @@ void occluded_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> ra
         throw std::invalid_argument("occluded_batch: output spans must match the ray count");
     const WideKernel<Node> kernel = wide_kernel<Node, true>(isa);
     const float spread = detail::batch_packet_spread(bvh, options, counters, isa);
+    auto single = [&](std::size_t i) {
+        TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
+        if (c) *c = {};
+        Hit<float> unused;
+        result[i] = !bvh.empty() && kernel(bvh.nodes.data(), bvh.blocks.data(), rays[i], unused, c);
+    };
     parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
-        std::size_t i = b;
-        if constexpr (std::is_same_v<Node, WideNode<8>>) {
-            if (spread >= 0.0f)
-                for (std::size_t tries = 0, made = 0; i + packet_width <= e && (made > 0 || tries < 4); i += packet_width, ++tries) {
-                    if (RayPacket p; make_packet(&rays[i], spread, p)) {
-                        ++made;
-                        bool occ[packet_width];
-                        occluded_packet(bvh.nodes.data(), bvh.blocks.data(), p, occ);
-                        for (std::size_t k = 0; k < packet_width; ++k) result[i + k] = occ[k];
-                        continue;
-                    }
-                    for (std::size_t k = i; k < i + packet_width; ++k) {
-                        Hit<float> unused;
-                        result[k] = kernel(bvh.nodes.data(), bvh.blocks.data(), rays[k], unused, nullptr);
-                    }
+        for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
+            if constexpr (std::is_same_v<Node, WideNode<8>>) {
+                if (RayPacket p; make_packet(&rays[i], spread, p)) {
+                    occluded_packet(bvh.nodes.data(), bvh.blocks.data(), p, &result[i]);
+                    return true;
                 }
-        }
-        for (; i < e; ++i) {
-            TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
-            if (c) *c = {};
-            Hit<float> unused;
-            result[i] = !bvh.empty() && kernel(bvh.nodes.data(), bvh.blocks.data(), rays[i], unused, c);
-        }
+            }
+            for (std::size_t k = i; k < i + packet_width; ++k) single(k);
+            return false;
+        }, single);
     }, options.threads);
 }
 

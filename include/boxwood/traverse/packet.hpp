@@ -196,6 +196,20 @@ BOXWOOD_TARGET_AVX2 inline bool make_packet_avx2(const Ray<float>* rays, float m
 #endif
 }
 
+// The batch loop over rays [b, e) that every entry point shares: with `packets`, group(i) traces the eight
+// rays [i, i + 8), as one packet (returning true) or each alone (false), until a chunk whose first
+// packet_tries groups made no packet (incoherent rays) gives up; single(i) traces the rest one by one.
+inline constexpr std::size_t packet_tries = 4;
+template <class Group, class Single>
+void for_each_group(std::size_t b, std::size_t e, bool packets, Group&& group, Single&& single) {
+    std::size_t i = b;
+    if (packets)
+        for (std::size_t tries = 0, made = 0; i + packet_width <= e && (made > 0 || tries < packet_tries);
+             i += packet_width, ++tries)
+            made += group(i);
+    for (; i < e; ++i) single(i);
+}
+
 // The origin spread the batch entry points allow a packet: a 64th of the largest extent of the tree's root
 // box (0 when that box is not finite, so that only rays from one point make packets).
 [[nodiscard]] inline float packet_origin_spread(const WideNode<8>& root) {
@@ -209,9 +223,9 @@ namespace detail {
 
 // Per-ray state of a packet in lanes (lane k = ray k).
 struct PacketLanes {
-    __m256 org[3], inv[3], tmin, tmax;
+    __m256 tmax;
     BlockRay br[packet_width];
-    float tmin_s[packet_width], tmax_s[packet_width];
+    float tmax_s[packet_width];  // tmax per ray, shrinking as hits are found (tmin is the packet's)
 };
 
 // Every lane of x * (x < 0 ? behind : ahead) for ray_single.hpp's widening of a far distance.
@@ -249,10 +263,11 @@ BOXWOOD_TARGET_AVX2 inline unsigned packet_rays_enter(const WideNode<8>& node, u
                                                       const PacketLanes& s) {
     __m256 t0[3], t1[3];
     for (int a = 0; a < 3; ++a) {
-        t0[a] = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.bounds[p.near_row[a]][lane]), s.org[a]), s.inv[a]);
-        t1[a] = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.bounds[p.far_row[a]][lane]), s.org[a]), s.inv[a]);
+        const __m256 org = _mm256_load_ps(p.org[a]), inv = _mm256_load_ps(p.inv[a]);
+        t0[a] = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.bounds[p.near_row[a]][lane]), org), inv);
+        t1[a] = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.bounds[p.far_row[a]][lane]), org), inv);
     }
-    const __m256 tn = _mm256_max_ps(t0[2], _mm256_max_ps(t0[1], _mm256_max_ps(t0[0], s.tmin)));
+    const __m256 tn = _mm256_max_ps(t0[2], _mm256_max_ps(t0[1], _mm256_max_ps(t0[0], _mm256_load_ps(p.tmin))));
     const __m256 t1_min = _mm256_min_ps(
         t1[2], _mm256_min_ps(t1[1], _mm256_min_ps(t1[0], _mm256_set1_ps(std::numeric_limits<float>::infinity()))));
     const __m256 tf = _mm256_min_ps(widen_far(t1_min), widen_far(s.tmax));
@@ -279,16 +294,10 @@ BOXWOOD_TARGET_AVX2 void packet_kernel(const WideNode<8>* nodes, const TriangleB
         br.kx = p.kx[k], br.ky = p.ky[k], br.kz = p.kz[k];
         br.ox = p.org[br.kx][k], br.oy = p.org[br.ky][k], br.oz = p.org[br.kz][k];
         br.sx = p.sx[k], br.sy = p.sy[k], br.sz = p.sz[k];
-        s.tmin_s[k] = p.tmin[k];
         s.tmax_s[k] = p.tmax[k];
         if constexpr (AnyHit) occluded[k] = false;
         else hits[k] = {};
     }
-    for (int a = 0; a < 3; ++a) {
-        s.org[a] = _mm256_load_ps(p.org[a]);
-        s.inv[a] = _mm256_load_ps(p.inv[a]);
-    }
-    s.tmin = _mm256_load_ps(p.tmin);
     s.tmax = _mm256_load_ps(p.tmax);
     unsigned live = 0xFFu;  // any hit: the rays still without a hit
     float box_tmax = widen_far(packet_max(s.tmax, live));
@@ -340,7 +349,7 @@ BOXWOOD_TARGET_AVX2 void packet_kernel(const WideNode<8>* nodes, const TriangleB
                     for (unsigned m = rays; m; m &= m - 1) {
                         const unsigned k = unsigned(__builtin_ctz(m));
                         __m128 t4, u4, v4;
-                        const unsigned h = intersect_block_avx2(s.br[k], blocks[b], s.tmin_s[k], s.tmax_s[k], t4, u4, v4);
+                        const unsigned h = intersect_block_avx2(s.br[k], blocks[b], p.tmin[k], s.tmax_s[k], t4, u4, v4);
                         if (!h) continue;
                         if constexpr (AnyHit) {
                             occluded[k] = true;
