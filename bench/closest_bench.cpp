@@ -1,5 +1,6 @@
-// Closest-point benchmark: the binary traversal against the 8-wide one (AVX2 and scalar kernels) on the
-// protocol's *points* workload (docs/BENCHMARK_PROTOCOL.md: uniform in the bounding box enlarged 1.2x about its
+// Closest-point benchmark: the binary traversal against the 8-wide one (AVX2 and scalar kernels), each query
+// alone in input order, and closest_point_batch (the points in Morton order, each search bounded by the
+// previous answer) over both layouts, on the protocol's *points* workload (docs/BENCHMARK_PROTOCOL.md: uniform in the bounding box enlarged 1.2x about its
 // centre; drawn here from std::mt19937_64(2), the same distribution as workloads.py, not the same points),
 // 1 and 2 threads, median of --reps interleaved runs. Every kernel's distances are checked against the binary
 // path (and a sample against brute force) before anything is timed.
@@ -104,13 +105,23 @@ int main(int argc, char** argv) {
                 }, threads);
             };
         };
+        // The batch entry point: Morton order and each search bounded by the previous answer.
+        auto batch = [&](const MeshBvh<float>& mesh) {
+            return [&](std::size_t threads) {
+                closest_point_batch(mesh, std::span<const Vec3<float>>(points), std::span<ClosestPoint<float>>(got), &pool,
+                                    BatchOptions{.threads = threads});
+            };
+        };
         std::vector<Variant> variants = {
             {"binary", [&](std::size_t threads) {
-                 closest_point_batch(binary, std::span<const Vec3<float>>(points), std::span<ClosestPoint<float>>(got), &pool,
-                                     BatchOptions{.threads = threads});
+                 parallel_for(&pool, 0, count, 256, [&](std::size_t b, std::size_t e) {
+                     for (std::size_t i = b; i < e; ++i) got[i] = closest_point(binary, points[i]);
+                 }, threads);
              }},
             {"wide8 scalar", wide_kernel(Isa::scalar)},
             {"wide8 avx2", wide_kernel(Isa::avx2)},
+            {"binary batch", batch(binary)},
+            {"wide8 batch", batch(wide)},
         };
         for (auto& v : variants) {
             v.run(2);

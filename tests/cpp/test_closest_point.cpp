@@ -14,6 +14,7 @@
 
 #include "boxwood/query/closest_point.hpp"
 #include "boxwood/query/nearest.hpp"
+#include "boxwood/query/point_order.hpp"
 #include "boxwood/extern_templates.hpp"
 #include "convert.hpp"
 #include "point_oracle.hpp"
@@ -220,6 +221,101 @@ TYPED_TEST(ClosestPointTest, BatchesAndThreadsAgree) {
     EXPECT_THROW(closest_point_batch<T>(mesh, points, wrong, &pool), std::invalid_argument);
     EXPECT_THROW(nearest_batch<T>(mesh, points, k, std::span<std::uint32_t>(ids).first(5), dist, &pool),
                  std::invalid_argument);
+}
+
+// Batches run their points in Morton order, each search bounded by the previous point's answer: on every
+// generated scene (degenerate ones included), both scalars and both layouts, with and without a distance
+// limit, and with non-finite points mixed in, every answer equals the single query's bit for bit (prim
+// included) and the oracle's distance.
+TYPED_TEST(ClosestPointTest, SortedBoundedBatchesEqualSingleQueries) {
+    using T = TypeParam;
+    ThreadPool pool(2);
+    for (const NamedScene& s : scenes()) {
+        const std::vector<Triangle<T>> tris = as_scalar<T>(s.tris);
+        std::vector<MeshBvh<T>> meshes;
+        meshes.push_back(build_mesh_bvh<T>(tris));
+        if (!meshes[0].wide.empty()) {
+            meshes.push_back(meshes[0]);
+            meshes.back().wide = {};
+        }
+        std::vector<Vec3<T>> points = query_points_around<T>(tris, s.name == "bunny" ? 2048 : 3000, 31);
+        ASSERT_GE(points.size(), detail::point_order_threshold);
+        constexpr T inf = std::numeric_limits<T>::infinity();
+        points[17] = {std::numeric_limits<T>::quiet_NaN(), T(0), T(0)};
+        points[1000] = {inf, T(1), T(2)};
+        Aabb<T> box;
+        for (const auto& t : tris) box.extend(t.bounds());
+        const T diagonal = length(box.extent());
+        for (const MeshBvh<T>& mesh : meshes)
+            for (const T limit : {inf, diagonal * T(0.05)}) {
+                std::vector<ClosestPoint<T>> batch(points.size());
+                closest_point_batch<T>(mesh, points, batch, &pool, {0, 128}, limit);
+                const std::string where = s.name + (mesh.wide.empty() ? " binary" : " wide") + " limit " + std::to_string(limit);
+                for (std::size_t i = 0; i < points.size(); ++i) {
+                    const ClosestPoint<T> one = closest_point(mesh, points[i], limit);
+                    ASSERT_EQ(batch[i].prim, one.prim) << where << " point " << i;
+                    ASSERT_EQ(batch[i].distance, one.distance) << where << " point " << i;
+                    ASSERT_TRUE(batch[i].point == one.point && batch[i].u == one.u && batch[i].v == one.v) << where;
+                    if (i % 97 == 0 && detail::finite_point(points[i])) {
+                        const T best = oracle_closest(std::span<const Triangle<T>>(tris), points[i]).first;
+                        ASSERT_EQ(one.found(), best <= limit * limit) << where << " point " << i;
+                        if (one.found()) {
+                            EXPECT_EQ(one.distance, std::sqrt(best)) << where << " point " << i;
+                        }
+                    }
+                }
+            }
+    }
+}
+
+// The bound a batch starts each search from never lies below the true distance, however close the point is
+// to the surface (on it, within rounding of it) or far from it: checked against the oracle for points around
+// every generated scene, each bounded by the closest points of all the others.
+TYPED_TEST(ClosestPointTest, DistanceBoundIsNeverBelowTheDistance) {
+    using T = TypeParam;
+    for (const NamedScene& s : scenes()) {
+        if (s.name == "bunny") continue;
+        const std::vector<Triangle<T>> tris = as_scalar<T>(s.tris);
+        const MeshBvh<T> mesh = build_mesh_bvh<T>(tris);
+        const auto points = query_points_around<T>(tris, 120, 37);
+        std::vector<Vec3<T>> on;
+        for (const auto& p : points) on.push_back(closest_point(mesh, p).point);
+        for (const auto& q : points) {
+            const T best = oracle_closest(std::span<const Triangle<T>>(tris), q).first;
+            for (const auto& c : on) ASSERT_GE(detail::distance_bound_squared(q, c), best) << s.name;
+        }
+    }
+}
+
+TEST(PointOrder, IsAPermutationAlongTheMortonCurve) {
+    std::mt19937 rng(5);
+    std::uniform_real_distribution<float> u(-3.0f, 7.0f);
+    std::vector<Vec3<float>> points(5000);
+    for (auto& p : points) p = {u(rng), u(rng), u(rng)};
+    points[3] = {std::numeric_limits<float>::quiet_NaN(), 0.0f, 0.0f};
+    points[4] = {0.0f, -std::numeric_limits<float>::infinity(), 0.0f};
+    ThreadPool pool(2);
+    for (ThreadPool* p : {static_cast<ThreadPool*>(nullptr), &pool}) {
+        const std::vector<std::uint32_t> order = detail::morton_point_order<float>(points, p);
+        ASSERT_EQ(order.size(), points.size());
+        std::vector<char> seen(points.size(), 0);
+        for (const std::uint32_t i : order) {
+            ASSERT_LT(i, points.size());
+            ASSERT_FALSE(seen[i]);
+            seen[i] = 1;
+        }
+        // Non-finite points come first (code 0, input order), then consecutive points are near each other:
+        // the mean step along the order is far below the mean distance between random points.
+        EXPECT_EQ(order[0], 3u);
+        EXPECT_EQ(order[1], 4u);
+        double step = 0, random_step = 0;
+        for (std::size_t k = 3; k < order.size(); ++k) {
+            step += length(points[order[k]] - points[order[k - 1]]);
+            if (k > 5) random_step += length(points[k] - points[k - 1]);
+        }
+        EXPECT_LT(step, 0.25 * random_step);
+    }
+    EXPECT_TRUE(detail::morton_point_order<float>(std::span<const Vec3<float>>(points).first(100), &pool).empty());
 }
 
 }  // namespace

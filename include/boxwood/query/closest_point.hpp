@@ -6,6 +6,7 @@
 // (the "shrinking radius query" of cuBQL, and the branch-and-bound nearest-neighbour search of Roussopoulos,
 // Kelley & Vincent, "Nearest Neighbor Queries", SIGMOD 1995). A leaf callback owns what "best" means, so the
 // k-nearest and signed-distance queries reuse it.
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -18,6 +19,7 @@
 #include "boxwood/math/ray_box.hpp"
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/primitive/point_triangle.hpp"
+#include "boxwood/query/point_order.hpp"
 #include "boxwood/traverse/batch.hpp"
 #include "boxwood/traverse/nearest_wide.hpp"
 
@@ -102,12 +104,51 @@ struct ClosestPoint {
 };
 
 namespace detail {
+// The search radius a query starts from: max_distance, or less where the caller knows an upper bound of
+// the squared distance to the mesh (bound2, inclusive; NaN or inf: none).
+template <class T>
+[[nodiscard]] T start_radius2(T max_distance, T bound2) {
+    const T r2 = max_distance * max_distance;
+    return bound2 < r2 ? bound2 : r2;
+}
+
+// An upper bound of the squared distance from q to the mesh, from `on`, a closest point the query returned
+// for another point: on lies on its triangle but for the rounding of its coordinates (half an ulp each of
+// the largest), and |q - on| is evaluated with a few roundings more; 128 epsilons of the largest coordinate
+// and of the distance cover both. Starting q's search from it changes nothing in the answer (the triangle
+// it finds is within the bound, so is every box on the way to it, and the traversal visits them in the
+// same order), only how much is pruned before the first candidate is found.
+template <class T>
+[[nodiscard]] T distance_bound_squared(const Vec3<T>& q, const Vec3<T>& on) {
+    constexpr T slack = T(128) * std::numeric_limits<T>::epsilon();
+    const Vec3<T> d = q - on;
+    T m = T(0);
+    for (std::size_t a = 0; a < 3; ++a) m = std::max(m, std::max(std::fabs(q[a]), std::fabs(on[a])));
+    const T r = std::sqrt(dot(d, d)) * (T(1) + slack) + m * slack;
+    return r * r * (T(1) + slack);
+}
+
+// What a chunk of a batch carries from one query to the next: the last closest point found, for the bound
+// it gives the next query.
+template <class T>
+struct DistanceHint {
+    Vec3<T> on{};
+    bool found = false;
+    [[nodiscard]] T bound2(const Vec3<T>& q) const {
+        return found ? distance_bound_squared(q, on) : std::numeric_limits<T>::infinity();
+    }
+    void update(bool f, const Vec3<T>& p) {
+        if (f) on = p, found = true;
+    }
+};
+
 // Closest point with the leaf-order slot it came from (what signed distance needs to find the feature's
-// normal). `skip(slot)` excludes slots from the search.
+// normal). `skip(slot)` excludes slots from the search; bound2 as in start_radius2.
 template <class T, class Skip>
 [[nodiscard]] std::uint32_t closest_slot(const MeshBvh<T>& mesh, const Vec3<T>& p, T max_distance,
-                                         PointTriangleResult<T>& best, Skip&& skip) {
-    T radius2 = max_distance * max_distance;
+                                         PointTriangleResult<T>& best, Skip&& skip,
+                                         T bound2 = std::numeric_limits<T>::infinity()) {
+    T radius2 = start_radius2(max_distance, bound2);
     std::uint32_t slot = invalid_id;
     const Triangle<T>* tris = mesh.triangles.data();
     traverse_nearest(mesh.bvh, p, radius2, [&](std::uint32_t begin, std::uint32_t end) {
@@ -128,13 +169,14 @@ template <class T, class Skip>
 // The closest point as the caller's primitive id (invalid_id when none lies within max_distance), skipping
 // primitives for which skip(prim) holds: over the 8-wide form of a float mesh where it is built (the same
 // exact test on the same triangles, so the same distance; between exact ties the prim may differ), else over
-// the binary tree.
+// the binary tree. bound2 as in start_radius2 (with a skip, a bound over the primitives not skipped).
 template <class T, class Skip>
 [[nodiscard]] std::uint32_t closest_prim(const MeshBvh<T>& mesh, const Vec3<T>& p, T max_distance,
-                                         PointTriangleResult<T>& best, Skip&& skip) {
+                                         PointTriangleResult<T>& best, Skip&& skip,
+                                         T bound2 = std::numeric_limits<T>::infinity()) {
     if constexpr (std::is_same_v<T, float>) {
         if (!mesh.wide.empty()) {
-            T radius2 = max_distance * max_distance;
+            T radius2 = start_radius2(max_distance, bound2);
             std::uint32_t prim = invalid_id;
             traverse_nearest_wide(mesh.wide.nodes.data(), mesh.wide.blocks.data(), p, radius2,
                                   [&](const TriangleBlock& block, unsigned lane) {
@@ -151,8 +193,8 @@ template <class T, class Skip>
             return prim;
         }
     }
-    const std::uint32_t slot =
-        closest_slot(mesh, p, max_distance, best, [&](std::uint32_t i) { return skip(mesh.bvh.prim_ids[i]); });
+    const std::uint32_t slot = closest_slot(
+        mesh, p, max_distance, best, [&](std::uint32_t i) { return skip(mesh.bvh.prim_ids[i]); }, bound2);
     return slot == invalid_id ? invalid_id : mesh.bvh.prim_ids[slot];
 }
 
@@ -162,14 +204,12 @@ void check_max_distance(T max_distance) {
 }
 }  // namespace detail
 
-// The closest point of `mesh` to p within max_distance (inclusive; compared as squared distances).
+namespace detail {
 template <class T>
-[[nodiscard]] ClosestPoint<T> closest_point(const MeshBvh<T>& mesh, const Vec3<T>& p,
-                                            T max_distance = std::numeric_limits<T>::infinity()) {
-    detail::check_max_distance(max_distance);
+[[nodiscard]] ClosestPoint<T> closest_point_bounded(const MeshBvh<T>& mesh, const Vec3<T>& p, T max_distance, T bound2) {
     PointTriangleResult<T> r{};
     ClosestPoint<T> out;
-    out.prim = detail::closest_prim(mesh, p, max_distance, r, [](std::uint32_t) { return false; });
+    out.prim = closest_prim(mesh, p, max_distance, r, [](std::uint32_t) { return false; }, bound2);
     if (out.prim == invalid_id) return out;
     out.distance = std::sqrt(r.distance_squared);
     out.point = r.point;
@@ -178,8 +218,19 @@ template <class T>
     out.feature = r.feature;
     return out;
 }
+}  // namespace detail
 
-// out[i] = closest_point(mesh, points[i], max_distance), spread over the pool.
+// The closest point of `mesh` to p within max_distance (inclusive; compared as squared distances).
+template <class T>
+[[nodiscard]] ClosestPoint<T> closest_point(const MeshBvh<T>& mesh, const Vec3<T>& p,
+                                            T max_distance = std::numeric_limits<T>::infinity()) {
+    detail::check_max_distance(max_distance);
+    return detail::closest_point_bounded(mesh, p, max_distance, std::numeric_limits<T>::infinity());
+}
+
+// out[i] = closest_point(mesh, points[i], max_distance), spread over the pool. The points are visited in
+// Morton order (query/point_order.hpp), each search starting from the bound the previous point's answer
+// gives (detail::distance_bound_squared): the same answers, found sooner.
 template <class T>
 void closest_point_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> points, std::span<ClosestPoint<T>> out,
                          ThreadPool* pool, const BatchOptions& options = {},
@@ -187,9 +238,14 @@ void closest_point_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> points
     if (out.size() != points.size())
         throw std::invalid_argument("closest_point_batch: out must have one entry per point");
     detail::check_max_distance(max_distance);
-    parallel_for(pool, 0, points.size(), options.chunk, [&](std::size_t b, std::size_t e) {
-        for (std::size_t i = b; i < e; ++i) out[i] = closest_point(mesh, points[i], max_distance);
-    }, options.threads);
+    detail::for_each_point_chunk(points, pool, options, [&](const detail::PointChunk& chunk) {
+        detail::DistanceHint<T> hint;
+        for (std::size_t k = chunk.b; k < chunk.e; ++k) {
+            const std::size_t i = chunk[k];
+            out[i] = detail::closest_point_bounded(mesh, points[i], max_distance, hint.bound2(points[i]));
+            hint.update(out[i].found(), out[i].point);
+        }
+    });
 }
 
 }  // namespace boxwood

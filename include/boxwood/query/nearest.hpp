@@ -83,7 +83,7 @@ std::size_t nearest(const MeshBvh<T>& mesh, const Vec3<T>& p, std::span<Neighbor
 
 // Row i of the (points.size() x k) row-major outputs holds nearest(mesh, points[i], k): ids[i*k + j] and
 // distances[i*k + j], padded with invalid_id and inf. Two flat arrays (not Neighbor records) so that each can
-// be handed to NumPy as it is.
+// be handed to NumPy as it is. Points are visited in Morton order (query/point_order.hpp).
 template <class T>
 void nearest_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> points, std::size_t k,
                    std::span<std::uint32_t> ids, std::span<T> distances, ThreadPool* pool,
@@ -91,16 +91,17 @@ void nearest_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> points, std:
     if (ids.size() != points.size() * k || distances.size() != points.size() * k)
         throw std::invalid_argument("nearest_batch: ids and distances must have points.size() * k entries");
     detail::check_max_distance(max_distance);
-    parallel_for(pool, 0, points.size(), options.chunk, [&](std::size_t b, std::size_t e) {
+    detail::for_each_point_chunk(points, pool, options, [&](const detail::PointChunk& chunk) {
         std::vector<Neighbor<T>> row(k);
-        for (std::size_t i = b; i < e; ++i) {
+        for (std::size_t c = chunk.b; c < chunk.e; ++c) {
+            const std::size_t i = chunk[c];
             nearest(mesh, points[i], std::span<Neighbor<T>>(row), max_distance);
             for (std::size_t j = 0; j < k; ++j) {
                 ids[i * k + j] = row[j].prim;
                 distances[i * k + j] = row[j].distance;
             }
         }
-    }, options.threads);
+    });
 }
 
 }  // namespace boxwood

@@ -154,12 +154,16 @@ bool inside_by_parity(const MeshBvh<T>& mesh, const Vec3<T>& p, std::size_t rays
     return 2 * odd > rays;
 }
 
-// Closest point ignoring zero-area faces, and the sign of (p - c) . n of its feature: -1, 0 or +1.
+// Closest point ignoring zero-area faces, and the sign of (p - c) . n of its feature: -1, 0 or +1. `hint`
+// (a batch's, or null) bounds the first search and takes its answer.
 template <class T>
-int pseudonormal_side(const MeshBvh<T>& mesh, const Pseudonormals<T>& pn, const Vec3<T>& p, T& distance) {
+int pseudonormal_side(const MeshBvh<T>& mesh, const Pseudonormals<T>& pn, const Vec3<T>& p, T& distance,
+                      DistanceHint<T>* hint = nullptr) {
     const Vec3<T> zero{};
     PointTriangleResult<T> r{};
-    std::uint32_t f = closest_prim(mesh, p, std::numeric_limits<T>::infinity(), r, [](std::uint32_t) { return false; });
+    constexpr T inf = std::numeric_limits<T>::infinity();
+    std::uint32_t f = closest_prim(mesh, p, inf, r, [](std::uint32_t) { return false; }, hint ? hint->bound2(p) : inf);
+    if (hint) hint->update(f != invalid_id, r.point);
     if (f != invalid_id && pn.face[f] == zero)  // rare: search again without them
         f = closest_prim(mesh, p, std::numeric_limits<T>::infinity(), r,
                          [&](std::uint32_t prim) { return pn.face[prim] == zero; });
@@ -178,13 +182,13 @@ int pseudonormal_side(const MeshBvh<T>& mesh, const Pseudonormals<T>& pn, const 
 
 template <class T>
 bool inside_unchecked(const MeshBvh<T>& mesh, const Vec3<T>& p, const SignedDistanceConfig<T>& config,
-                      const SignSources<T>& sources) {
+                      const SignSources<T>& sources, DistanceHint<T>* hint = nullptr) {
     switch (config.method) {
         case SignMethod::winding: return std::abs(winding_number(mesh, *sources.winding, p, config.winding)) >= T(0.5);
         case SignMethod::parity: return inside_by_parity(mesh, p, config.parity_rays);
         case SignMethod::pseudonormal: {
             T d;
-            return pseudonormal_side(mesh, *sources.pseudonormals, p, d) < 0;
+            return pseudonormal_side(mesh, *sources.pseudonormals, p, d, hint) < 0;
         }
     }
     return false;
@@ -192,12 +196,15 @@ bool inside_unchecked(const MeshBvh<T>& mesh, const Vec3<T>& p, const SignedDist
 
 template <class T>
 T signed_distance_unchecked(const MeshBvh<T>& mesh, const Vec3<T>& p, const SignedDistanceConfig<T>& config,
-                            const SignSources<T>& sources) {
+                            const SignSources<T>& sources, DistanceHint<T>* hint = nullptr) {
     if (config.method == SignMethod::pseudonormal) {
         T d;
-        return pseudonormal_side(mesh, *sources.pseudonormals, p, d) < 0 ? -d : d;
+        return pseudonormal_side(mesh, *sources.pseudonormals, p, d, hint) < 0 ? -d : d;
     }
-    const T d = closest_point(mesh, p).distance;
+    constexpr T inf = std::numeric_limits<T>::infinity();
+    const ClosestPoint<T> c = closest_point_bounded(mesh, p, inf, hint ? hint->bound2(p) : inf);
+    if (hint) hint->update(c.found(), c.point);
+    const T d = c.distance;
     if (d == T(0)) return d;
     return inside_unchecked(mesh, p, config, sources) ? -d : d;
 }
@@ -219,7 +226,8 @@ template <class T>
     return detail::inside_unchecked(mesh, p, config, sources);
 }
 
-// out[i] = signed_distance(mesh, points[i], config, sources), spread over the pool.
+// out[i] = signed_distance(mesh, points[i], config, sources), spread over the pool, the points in Morton
+// order and each closest-point search bounded by the previous one's answer (as closest_point_batch).
 template <class T>
 void signed_distance_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> points, std::span<T> out,
                            ThreadPool* pool, const BatchOptions& options = {},
@@ -227,21 +235,29 @@ void signed_distance_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> poin
     if (out.size() != points.size())
         throw std::invalid_argument("signed_distance_batch: out must have one entry per point");
     detail::check_sign(mesh, config, sources);
-    parallel_for(pool, 0, points.size(), options.chunk, [&](std::size_t b, std::size_t e) {
-        for (std::size_t i = b; i < e; ++i) out[i] = detail::signed_distance_unchecked(mesh, points[i], config, sources);
-    }, options.threads);
+    detail::for_each_point_chunk(points, pool, options, [&](const detail::PointChunk& chunk) {
+        detail::DistanceHint<T> hint;
+        for (std::size_t k = chunk.b; k < chunk.e; ++k) {
+            const std::size_t i = chunk[k];
+            out[i] = detail::signed_distance_unchecked(mesh, points[i], config, sources, &hint);
+        }
+    });
 }
 
-// out[i] = contains(mesh, points[i], config, sources), spread over the pool.
+// out[i] = contains(mesh, points[i], config, sources), spread over the pool, the points in Morton order.
 template <class T>
 void contains_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> points, std::span<bool> out, ThreadPool* pool,
                     const BatchOptions& options = {}, const SignedDistanceConfig<T>& config = {},
                     const SignSources<T>& sources = {}) {
     if (out.size() != points.size()) throw std::invalid_argument("contains_batch: out must have one entry per point");
     detail::check_sign(mesh, config, sources);
-    parallel_for(pool, 0, points.size(), options.chunk, [&](std::size_t b, std::size_t e) {
-        for (std::size_t i = b; i < e; ++i) out[i] = detail::inside_unchecked(mesh, points[i], config, sources);
-    }, options.threads);
+    detail::for_each_point_chunk(points, pool, options, [&](const detail::PointChunk& chunk) {
+        detail::DistanceHint<T> hint;
+        for (std::size_t k = chunk.b; k < chunk.e; ++k) {
+            const std::size_t i = chunk[k];
+            out[i] = detail::inside_unchecked(mesh, points[i], config, sources, &hint);
+        }
+    });
 }
 
 }  // namespace boxwood
