@@ -6,7 +6,7 @@
 // path (and a sample against brute force) before anything is timed.
 //
 //   g++ -std=c++20 -O3 -march=native -Iinclude -DBOXWOOD_SOURCE_DIR='"'$PWD'"' bench/closest_bench.cpp -o /tmp/closest_bench -lpthread
-//   /tmp/closest_bench [--points N] [--reps N] [scene ...]   (default: bunny armadillo dragon, ../shared/scenes)
+//   /tmp/closest_bench [--points N] [--reps N] [--only KERNEL] [scene ...]   (default: bunny armadillo dragon, ../shared/scenes)
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -40,11 +40,13 @@ double median(std::vector<double> v) {
 
 int main(int argc, char** argv) {
     std::size_t count = 1u << 20, reps = 3;
+    std::string only;  // --only NAME: run that kernel --reps times on one thread, untimed (for perf)
     std::vector<std::string> names;
     for (int i = 1; i < argc; ++i) {
         const std::string a = argv[i];
         if (a == "--points" && i + 1 < argc) count = std::strtoull(argv[++i], nullptr, 10);
         else if (a == "--reps" && i + 1 < argc) reps = std::strtoull(argv[++i], nullptr, 10);
+        else if (a == "--only" && i + 1 < argc) only = argv[++i];
         else names.push_back(a);
     }
     if (names.empty()) names = {"bunny", "armadillo", "dragon"};
@@ -124,6 +126,7 @@ int main(int argc, char** argv) {
             {"wide8 batch", batch(wide)},
         };
         for (auto& v : variants) {
+            if (!only.empty() && v.name != only) continue;
             v.run(2);
             for (std::size_t i = 0; i < count; ++i)
                 if (got[i].distance != ref[i].distance) {
@@ -131,6 +134,12 @@ int main(int argc, char** argv) {
                                  double(got[i].distance), double(ref[i].distance));
                     return 1;
                 }
+        }
+        if (!only.empty()) {
+            for (auto& v : variants)
+                if (v.name == only)
+                    for (std::size_t r = 0; r < reps; ++r) v.run(1);
+            continue;
         }
         std::vector<std::vector<double>> t1(variants.size()), t2(variants.size());
         for (std::size_t r = 0; r < reps; ++r)

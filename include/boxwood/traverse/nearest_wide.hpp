@@ -163,8 +163,9 @@ BOXWOOD_TARGET_AVX2 inline void block_distances(const TriangleBlock& b, const Po
 // provably cannot beat the current radius.
 //
 // Error: the estimate and the exact test evaluate the same expressions on the same doubles (the float
-// vertices and their differences are exact in double), differing only in rounding (fused or not, and the
-// exact test's recovered product errors), so they differ by a few ulps of the terms involved. The largest
+// vertices and their differences are exact in double), differing only in rounding (fused or not, the
+// exact test's recovered product errors, and here the barycentrics through a rounded reciprocal), so they
+// differ by a few ulps of the terms involved. The largest
 // terms are the dot products, |ab| |ap|, which divided by denom = |ab x ac|^2 give the barycentrics: with
 // L the longest edge, the closest point moves by at most about 2^-50 (|p| + |a| + L + L kappa), kappa =
 // |ap|^2 L^2 / denom; the slack is 2^-40 times that, a margin of 2^10.
@@ -206,15 +207,20 @@ BOXWOOD_TARGET_AVX2 inline void block_estimates(const TriangleBlock& b, const Po
     const __m256d e1 = _mm256_sub_pd(d4, d3), e2 = _mm256_sub_pd(d5, d6), bc_len = _mm256_add_pd(e1, e2);
     const __m256d in_bc = both(both(le(va, zero), le(zero, e1)), both(le(zero, e2), gt(bc_len, zero)));
     const __m256d denom = _mm256_add_pd(_mm256_add_pd(va, vb), vc);
-    __m256d u = _mm256_div_pd(vb, denom), v = _mm256_div_pd(vc, denom);
-    const __m256d s_bc = _mm256_div_pd(e1, bc_len);
-    u = _mm256_blendv_pd(u, _mm256_sub_pd(one, s_bc), in_bc);
-    v = _mm256_blendv_pd(v, s_bc, in_bc);
+    // Two divisions per lane, not six: the face's barycentrics through one reciprocal, and one edge
+    // parameter with its numerator and length picked by region (AB over AC over BC, the order below).
+    const __m256d inv = _mm256_div_pd(one, denom);
+    __m256d u = _mm256_mul_pd(vb, inv), v = _mm256_mul_pd(vc, inv);
+    const __m256d edge_num = _mm256_blendv_pd(_mm256_blendv_pd(e1, d2_, in_ac), d1, in_ab);
+    const __m256d edge_len = _mm256_blendv_pd(_mm256_blendv_pd(bc_len, ac_len, in_ac), ab_len, in_ab);
+    const __m256d s_edge = _mm256_div_pd(edge_num, edge_len);
+    u = _mm256_blendv_pd(u, _mm256_sub_pd(one, s_edge), in_bc);
+    v = _mm256_blendv_pd(v, s_edge, in_bc);
     u = _mm256_blendv_pd(u, zero, in_ac);
-    v = _mm256_blendv_pd(v, _mm256_div_pd(d2_, ac_len), in_ac);
+    v = _mm256_blendv_pd(v, s_edge, in_ac);
     u = _mm256_blendv_pd(u, zero, in_c);
     v = _mm256_blendv_pd(v, one, in_c);
-    u = _mm256_blendv_pd(u, _mm256_div_pd(d1, ab_len), in_ab);
+    u = _mm256_blendv_pd(u, s_edge, in_ab);
     v = _mm256_blendv_pd(v, zero, in_ab);
     u = _mm256_blendv_pd(u, one, in_b);
     v = _mm256_blendv_pd(v, zero, in_b);
@@ -237,7 +243,7 @@ BOXWOOD_TARGET_AVX2 inline void block_estimates(const TriangleBlock& b, const Po
         return _mm256_max_pd(_mm256_and_pd(x[0], abs_mask), _mm256_max_pd(_mm256_and_pd(x[1], abs_mask), _mm256_and_pd(x[2], abs_mask)));
     };
     const __m256d L = _mm256_sqrt_pd(l2);
-    const __m256d kappa = _mm256_blendv_pd(zero, _mm256_div_pd(_mm256_mul_pd(dot3(ap, ap), l2), denom), thick);
+    const __m256d kappa = _mm256_blendv_pd(zero, _mm256_mul_pd(_mm256_mul_pd(dot3(ap, ap), l2), inv), thick);
     const __m256d scale = _mm256_add_pd(_mm256_add_pd(q.magnitude, amax(A)), _mm256_mul_pd(L, _mm256_add_pd(one, kappa)));
     _mm256_storeu_pd(d2, est);
     _mm256_storeu_pd(slack, _mm256_mul_pd(_mm256_set1_pd(0x1p-40), scale));
