@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "boxwood/query/ray_all.hpp"
+#include "boxwood/simd/cpu.hpp"
 #include "boxwood/extern_templates.hpp"
 #include "convert.hpp"
 #include "oracle.hpp"
@@ -96,6 +97,37 @@ TEST(RayAll, MatchesSortedBruteForce) {
             }
         }
       }
+    }
+}
+
+// intersect_all runs the 8-wide all-hits kernel on float meshes: each kernel (scalar, AVX2, AVX-512 as the CPU
+// allows) called directly, and the binary path (the wide form cleared), give the brute-force hits bit for bit;
+// a non-finite ray gives none.
+TEST(RayAll, EveryKernelAndTheBinaryPathMatchBruteForce) {
+    for (const auto& tris : meshes()) {
+        MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+        ASSERT_FALSE(mesh.wide.empty());
+        std::vector<Ray<float>> rays = rays_for(tris, tris.size() > 10000 ? 100 : 400, 35);
+        rays.push_back({{std::numeric_limits<float>::quiet_NaN(), 0, 0}, 0, {1, 0, 0}});
+        rays.push_back({{0, 0, 0}, 0, {std::numeric_limits<float>::infinity(), 0, 0}});
+        auto order = [](const Hit<float>& a, const Hit<float>& b) { return a.t < b.t || (a.t == b.t && a.prim < b.prim); };
+        for (Isa isa : {Isa::scalar, Isa::avx2, Isa::avx512}) {
+            if (!cpu_supports(isa)) continue;
+            const WideAllKernel<WideNode<8>> kernel = wide_all_kernel<WideNode<8>>(isa);
+            for (const Ray<float>& ray : rays) {
+                std::vector<Hit<float>> got;
+                kernel(mesh.wide.nodes.data(), mesh.wide.blocks.data(), ray, got);
+                std::sort(got.begin(), got.end(), order);
+                expect_same(got, brute_force(tris, ray), std::size_t(-1));
+            }
+        }
+        MeshBvh<float> binary = mesh;
+        binary.wide = {};
+        std::vector<Hit<float>> a, b;
+        for (const Ray<float>& ray : rays) {
+            EXPECT_EQ(intersect_all(mesh, ray, 1000, a), intersect_all(binary, ray, 1000, b));
+            expect_same(a, b, std::size_t(-1));
+        }
     }
 }
 

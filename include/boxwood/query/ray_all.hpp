@@ -1,7 +1,8 @@
 #pragma once
 // Every hit along a ray, in t order: for parity (inside/outside) tests, thickness, depth peeling.
 //
-// The traversal of traverse/ray_single.hpp without interval shrinking: every leaf the ray's interval crosses
+// The traversal of traverse/ray_single.hpp (or, on a float mesh's 8-wide form, of traverse/wide.hpp's
+// kernels) without interval shrinking: every leaf the ray's interval crosses
 // is visited and every triangle that the watertight test hits in (tmin, tmax) is counted once. A ray through an
 // edge or vertex shared by several triangles reports each of them that the test hits (the watertight test
 // guarantees at least one, not exactly one).
@@ -16,11 +17,13 @@
 #include <limits>
 #include <span>
 #include <stdexcept>
+#include <type_traits>
 #include <vector>
 
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/traverse/batch.hpp"
 #include "boxwood/traverse/ray_single.hpp"
+#include "boxwood/traverse/wide.hpp"
 
 namespace boxwood {
 
@@ -29,16 +32,26 @@ namespace detail {
 template <class T>
 std::size_t append_all_hits(const MeshBvh<T>& mesh, Ray<T> ray, std::size_t max_hits, std::vector<Hit<T>>& hits) {
     const std::size_t first = hits.size();
-    const WatertightRay<T> wr(ray);
-    const Triangle<T>* tris = mesh.triangles.data();
-    const std::uint32_t* ids = mesh.bvh.prim_ids.data();
-    traverse(mesh.bvh, ray, [&](std::uint32_t begin, std::uint32_t end) {
-        for (std::uint32_t i = begin; i < end; ++i) {
-            TriangleHit<T> th;
-            if (intersect_triangle(wr, tris[i], ray.tmin, ray.tmax, th)) hits.push_back({th.t, ids[i], th.u, th.v});
+    bool done = false;
+    if constexpr (std::is_same_v<T, float>) {
+        // The 8-wide form where it is built: the same block test, so the same hits bit for bit.
+        if (!mesh.wide.empty()) {
+            wide_all_kernel<WideNode<8>>()(mesh.wide.nodes.data(), mesh.wide.blocks.data(), ray, hits);
+            done = true;
         }
-        return false;
-    });
+    }
+    if (!done) {
+        const WatertightRay<T> wr(ray);
+        const Triangle<T>* tris = mesh.triangles.data();
+        const std::uint32_t* ids = mesh.bvh.prim_ids.data();
+        traverse(mesh.bvh, ray, [&](std::uint32_t begin, std::uint32_t end) {
+            for (std::uint32_t i = begin; i < end; ++i) {
+                TriangleHit<T> th;
+                if (intersect_triangle(wr, tris[i], ray.tmin, ray.tmax, th)) hits.push_back({th.t, ids[i], th.u, th.v});
+            }
+            return false;
+        });
+    }
     // A spatial-split tree lists some triangles in several leaves: their copies hit at the same t and are
     // reported once.
     auto order = [](const Hit<T>& a, const Hit<T>& b) { return a.t < b.t || (a.t == b.t && a.prim < b.prim); };

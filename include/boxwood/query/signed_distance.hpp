@@ -143,13 +143,21 @@ void check_sign(const MeshBvh<T>& mesh, const SignedDistanceConfig<T>& config, c
     }
 }
 
+// What a chunk of a point batch carries from one query to the next: the distance hint, and a buffer for
+// the parity rays' hits (so that a query allocates nothing).
 template <class T>
-bool inside_by_parity(const MeshBvh<T>& mesh, const Vec3<T>& p, std::size_t rays) {
-    std::vector<Hit<T>> none;
+struct PointScratch {
+    DistanceHint<T> hint;
+    std::vector<Hit<T>> hits;
+};
+
+template <class T>
+bool inside_by_parity(const MeshBvh<T>& mesh, const Vec3<T>& p, std::size_t rays, std::vector<Hit<T>>& buffer) {
     std::size_t odd = 0;
     for (std::size_t i = 0; i < rays; ++i) {
         const Ray<T> ray{p, T(0), parity_direction<T>(i), std::numeric_limits<T>::infinity()};
-        odd += append_all_hits(mesh, ray, 0, none) % 2;
+        buffer.clear();
+        odd += append_all_hits(mesh, ray, 0, buffer) % 2;
     }
     return 2 * odd > rays;
 }
@@ -182,13 +190,17 @@ int pseudonormal_side(const MeshBvh<T>& mesh, const Pseudonormals<T>& pn, const 
 
 template <class T>
 bool inside_unchecked(const MeshBvh<T>& mesh, const Vec3<T>& p, const SignedDistanceConfig<T>& config,
-                      const SignSources<T>& sources, DistanceHint<T>* hint = nullptr) {
+                      const SignSources<T>& sources, PointScratch<T>* scratch = nullptr) {
     switch (config.method) {
         case SignMethod::winding: return std::abs(winding_number(mesh, *sources.winding, p, config.winding)) >= T(0.5);
-        case SignMethod::parity: return inside_by_parity(mesh, p, config.parity_rays);
+        case SignMethod::parity: {
+            if (scratch) return inside_by_parity(mesh, p, config.parity_rays, scratch->hits);
+            std::vector<Hit<T>> buffer;
+            return inside_by_parity(mesh, p, config.parity_rays, buffer);
+        }
         case SignMethod::pseudonormal: {
             T d;
-            return pseudonormal_side(mesh, *sources.pseudonormals, p, d, hint) < 0;
+            return pseudonormal_side(mesh, *sources.pseudonormals, p, d, scratch ? &scratch->hint : nullptr) < 0;
         }
     }
     return false;
@@ -196,7 +208,8 @@ bool inside_unchecked(const MeshBvh<T>& mesh, const Vec3<T>& p, const SignedDist
 
 template <class T>
 T signed_distance_unchecked(const MeshBvh<T>& mesh, const Vec3<T>& p, const SignedDistanceConfig<T>& config,
-                            const SignSources<T>& sources, DistanceHint<T>* hint = nullptr) {
+                            const SignSources<T>& sources, PointScratch<T>* scratch = nullptr) {
+    DistanceHint<T>* hint = scratch ? &scratch->hint : nullptr;
     if (config.method == SignMethod::pseudonormal) {
         T d;
         return pseudonormal_side(mesh, *sources.pseudonormals, p, d, hint) < 0 ? -d : d;
@@ -206,7 +219,7 @@ T signed_distance_unchecked(const MeshBvh<T>& mesh, const Vec3<T>& p, const Sign
     if (hint) hint->update(c.found(), c.point);
     const T d = c.distance;
     if (d == T(0)) return d;
-    return inside_unchecked(mesh, p, config, sources) ? -d : d;
+    return inside_unchecked(mesh, p, config, sources, scratch) ? -d : d;
 }
 }  // namespace detail
 
@@ -236,10 +249,10 @@ void signed_distance_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> poin
         throw std::invalid_argument("signed_distance_batch: out must have one entry per point");
     detail::check_sign(mesh, config, sources);
     detail::for_each_point_chunk(points, pool, options, [&](const detail::PointChunk& chunk) {
-        detail::DistanceHint<T> hint;
+        detail::PointScratch<T> scratch;
         for (std::size_t k = chunk.b; k < chunk.e; ++k) {
             const std::size_t i = chunk[k];
-            out[i] = detail::signed_distance_unchecked(mesh, points[i], config, sources, &hint);
+            out[i] = detail::signed_distance_unchecked(mesh, points[i], config, sources, &scratch);
         }
     });
 }
@@ -252,10 +265,10 @@ void contains_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> points, std
     if (out.size() != points.size()) throw std::invalid_argument("contains_batch: out must have one entry per point");
     detail::check_sign(mesh, config, sources);
     detail::for_each_point_chunk(points, pool, options, [&](const detail::PointChunk& chunk) {
-        detail::DistanceHint<T> hint;
+        detail::PointScratch<T> scratch;
         for (std::size_t k = chunk.b; k < chunk.e; ++k) {
             const std::size_t i = chunk[k];
-            out[i] = detail::inside_unchecked(mesh, points[i], config, sources, &hint);
+            out[i] = detail::inside_unchecked(mesh, points[i], config, sources, &scratch);
         }
     });
 }

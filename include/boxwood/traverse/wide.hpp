@@ -19,6 +19,7 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <vector>
 
 #include "boxwood/build/config.hpp"
 #include "boxwood/math/ray.hpp"
@@ -200,6 +201,23 @@ template <class Node, bool AnyHit>
         case Isa::avx2: return &detail::wide_avx2::wide_kernel<detail::wide_avx2::Lanes<Node::width>, Node, AnyHit>;
 #endif
         default: return &detail::wide_scalar::wide_kernel<Lanes, Node, AnyHit>;
+    }
+}
+
+// A wide all-hits kernel (traverse/wide_kernel.inl's wide_all_kernel): every hit of the ray, unordered,
+// appended to hits.
+template <class Node>
+using WideAllKernel = void (*)(const Node* nodes, const TriangleBlock* blocks, const Ray<float>& ray,
+                               std::vector<Hit<float>>& hits);
+
+template <class Node>
+[[nodiscard]] WideAllKernel<Node> wide_all_kernel(Isa isa = Isa::best) {
+    switch (resolve(isa)) {
+#if BOXWOOD_X86
+        case Isa::avx512: return &detail::wide_avx512::wide_all_kernel<detail::wide_avx512::Lanes<Node::width>, Node>;
+        case Isa::avx2: return &detail::wide_avx2::wide_all_kernel<detail::wide_avx2::Lanes<Node::width>, Node>;
+#endif
+        default: return &detail::wide_scalar::wide_all_kernel<detail::wide_scalar::Lanes<Node::width>, Node>;
     }
 }
 

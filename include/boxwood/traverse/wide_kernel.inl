@@ -146,3 +146,59 @@ BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blo
         }
     }
 }
+
+// Every hit of the ray in (tmin, tmax), appended to `hits` unordered: the traversal of wide_kernel without
+// the interval shrinking, so every leaf the ray's interval crosses is visited and every triangle the block
+// test hits is reported (a triangle a spatial-split tree lists in several leaves, once per leaf). The block
+// test is the closest-hit kernel's, so each hit's t, u, v are the bits the binary path's watertight test
+// gives, and the set of hits is the same.
+template <class L, class Node>
+BOXWOOD_WIDE_TARGET void wide_all_kernel(const Node* nodes, const TriangleBlock* blocks, const Ray<float>& ray,
+                                         std::vector<Hit<float>>& hits) {
+    using vf = typename L::vf;
+    constexpr std::size_t N = Node::width;
+    if (!(std::isfinite(ray.org.x) && std::isfinite(ray.org.y) && std::isfinite(ray.org.z) &&
+          std::isfinite(ray.dir.x) && std::isfinite(ray.dir.y) && std::isfinite(ray.dir.z)))
+        return;  // as wide_kernel: a non-finite ray hits nothing
+    const WideRay r(ray);
+    const WatertightRay<float> wr(ray);
+    const BlockRay br(wr);
+    const float tmin = ray.tmin, tmax = ray.tmax;
+    constexpr float widen = 2.0f * gamma_bound<float>(3);
+    const float box_tmax = tmax * (tmax < 0.0f ? 1.0f - widen : 1.0f + widen);
+    const vf org[3] = {L::set1(r.org[0]), L::set1(r.org[1]), L::set1(r.org[2])};
+    const vf inv[3] = {L::set1(r.inv[0]), L::set1(r.inv[1]), L::set1(r.inv[2])};
+    const vf vtmin = L::set1(tmin), vtmax = L::set1(box_tmax);
+    // As in wide_kernel: at most N - 1 pushed per node on a path of max_tree_depth + 1 nodes.
+    std::uint32_t stack[(N - 1) * (max_tree_depth + 1) + 1];
+    std::size_t size = 0;
+    std::uint32_t word = 0;
+    for (;;) {
+        if (!wide::is_leaf(word)) {
+            const Node& node = nodes[word];
+            vf tn;
+            unsigned mask = hit_children<L>(node, r, org, inv, vtmin, vtmax, tn);
+            if (mask) {
+                word = node.child[__builtin_ctz(mask)];
+                for (mask &= mask - 1; mask; mask &= mask - 1) {
+                    const std::uint32_t c = node.child[__builtin_ctz(mask)];
+                    prefetch_child<Node>(nodes, blocks, c);
+                    stack[size++] = c;
+                }
+                continue;
+            }
+        } else {
+            const std::uint32_t first = wide::leaf_first(word), end = first + wide::leaf_count(word);
+            for (std::uint32_t b = first; b < end; ++b) {
+                BlockHits h;
+                leaf_test(br, wr, blocks[b], tmin, tmax, h);
+                for (unsigned m = h.mask; m; m &= m - 1) {
+                    const unsigned l = unsigned(__builtin_ctz(m));
+                    hits.push_back(Hit<float>{h.t[l], blocks[b].prim[l], h.u[l], h.v[l]});
+                }
+            }
+        }
+        if (size == 0) return;
+        word = stack[--size];
+    }
+}
