@@ -125,6 +125,8 @@ public:
         tlas_ = build_bvh<T>(boxes, recipe, pool);
         // TLAS leaves refer to instance ids directly: prim_ids[slot] is a position in `ids`.
         for (std::uint32_t& p : tlas_.prim_ids) p = ids[p];
+        world_boxes_.assign(instances_.size(), Aabb<T>{});
+        for (std::size_t k = 0; k < ids.size(); ++k) world_boxes_[ids[k]] = boxes[k];
         dirty_ = false;
         committed_ = true;
     }
@@ -141,11 +143,12 @@ public:
                                         TraversalCounters* counters = nullptr) const {
         check_committed();
         SceneHit<T> best;
+        const RayBoxPrecomputed<T> rb(ray);
         traverse(tlas_, ray, [&](std::uint32_t begin, std::uint32_t end) {
             for (std::uint32_t s = begin; s < end; ++s) {
                 const std::uint32_t id = tlas_.prim_ids[s];
                 const Instance& inst = instances_[id];
-                if (!(inst.mask & mask)) continue;
+                if (!(inst.mask & mask) || !enters(rb, ray, id)) continue;
                 const Hit<T> h = boxwood::intersect(*inst.mesh, object_ray(inst, ray), counters);
                 if (h.found() && h.t < ray.tmax) {
                     ray.tmax = h.t;
@@ -160,10 +163,11 @@ public:
     [[nodiscard]] bool occluded(Ray<T> ray, std::uint32_t mask = all_masks, TraversalCounters* counters = nullptr) const {
         check_committed();
         bool found = false;
+        const RayBoxPrecomputed<T> rb(ray);
         traverse(tlas_, ray, [&](std::uint32_t begin, std::uint32_t end) {
             for (std::uint32_t s = begin; s < end; ++s) {
                 const Instance& inst = instances_[tlas_.prim_ids[s]];
-                if (!(inst.mask & mask)) continue;
+                if (!(inst.mask & mask) || !enters(rb, ray, tlas_.prim_ids[s])) continue;
                 if (boxwood::occluded(*inst.mesh, object_ray(inst, ray), counters))
                     return found = true;
             }
@@ -310,6 +314,15 @@ private:
         return out;
     }
 
+    // Whether the ray's interval meets instance id's world box, as the TLAS traversal tests its nodes (tmax
+    // widened by 2 gamma(3), see traverse/ray_single.hpp): a TLAS leaf holds several instances, and carrying
+    // the ray into each one's frame and setting up its BLAS traversal costs far more than this test.
+    bool enters(const RayBoxPrecomputed<T>& rb, const Ray<T>& ray, std::uint32_t id) const {
+        constexpr T widen = T(2) * gamma_bound<T>(3);
+        const T tmax = ray.tmax * (ray.tmax < T(0) ? T(1) - widen : T(1) + widen);
+        return intersect_box(rb, world_boxes_[id], ray.tmin, tmax) != std::numeric_limits<T>::infinity();
+    }
+
     static Ray<T> object_ray(const Instance& inst, const Ray<T>& ray) {
         Ray<T> r = ray;
         r.org = inst.to_object.apply_point(ray.org);
@@ -375,6 +388,7 @@ private:
 
     std::vector<Instance> instances_;
     BinaryBvh<T> tlas_;
+    std::vector<Aabb<T>> world_boxes_;  // per instance id, as of the last commit (empty boxes for the dead)
     bool dirty_ = false, committed_ = false;
 };
 
