@@ -16,9 +16,11 @@
 #include <span>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "boxwood/build/builder.hpp"
+#include "boxwood/build/wide_collapse.hpp"
 #include "boxwood/input.hpp"
 #include "boxwood/math/transform.hpp"
 #include "boxwood/mesh_bvh.hpp"
@@ -30,6 +32,7 @@
 #include "boxwood/traverse/batch.hpp"
 #include "boxwood/traverse/ray_single.hpp"
 #include "boxwood/traverse/region.hpp"
+#include "boxwood/traverse/wide.hpp"
 
 namespace boxwood {
 
@@ -127,6 +130,10 @@ public:
         for (std::uint32_t& p : tlas_.prim_ids) p = ids[p];
         world_boxes_.assign(instances_.size(), Aabb<T>{});
         for (std::size_t k = 0; k < ids.size(); ++k) world_boxes_[ids[k]] = boxes[k];
+        // Float scenes also get the TLAS's 8-wide form (leaves of up to four instances, each still tested
+        // by its own box): the binary walk's scalar box tests were most of a scene ray's time outside its BLAS.
+        if constexpr (std::is_same_v<T, float>)
+            wide_tlas_ = tlas_.empty() ? WideBvh<8>{} : WideCollapse<8>::collapse(tlas_, {.max_leaf_size = 4});
         dirty_ = false;
         committed_ = true;
     }
@@ -144,9 +151,9 @@ public:
         check_committed();
         SceneHit<T> best;
         const RayBoxPrecomputed<T> rb(ray);
-        traverse(tlas_, ray, [&](std::uint32_t begin, std::uint32_t end) {
+        walk_tlas(ray, counters, [&](const std::uint32_t* ids, std::uint32_t begin, std::uint32_t end) {
             for (std::uint32_t s = begin; s < end; ++s) {
-                const std::uint32_t id = tlas_.prim_ids[s];
+                const std::uint32_t id = ids[s];
                 const Instance& inst = instances_[id];
                 if (!(inst.mask & mask) || !enters(rb, ray, id)) continue;
                 const Hit<T> h = boxwood::intersect(*inst.mesh, object_ray(inst, ray), counters);
@@ -156,7 +163,7 @@ public:
                 }
             }
             return false;
-        }, counters);
+        });
         return best;
     }
 
@@ -164,15 +171,15 @@ public:
         check_committed();
         bool found = false;
         const RayBoxPrecomputed<T> rb(ray);
-        traverse(tlas_, ray, [&](std::uint32_t begin, std::uint32_t end) {
+        walk_tlas(ray, counters, [&](const std::uint32_t* ids, std::uint32_t begin, std::uint32_t end) {
             for (std::uint32_t s = begin; s < end; ++s) {
-                const Instance& inst = instances_[tlas_.prim_ids[s]];
-                if (!(inst.mask & mask) || !enters(rb, ray, tlas_.prim_ids[s])) continue;
+                const Instance& inst = instances_[ids[s]];
+                if (!(inst.mask & mask) || !enters(rb, ray, ids[s])) continue;
                 if (boxwood::occluded(*inst.mesh, object_ray(inst, ray), counters))
                     return found = true;
             }
             return false;
-        }, counters);
+        });
         return found;
     }
 
@@ -314,6 +321,24 @@ private:
         return out;
     }
 
+    // Walks the TLAS along the ray, nearest boxes first, calling leaf(ids, begin, end) for the instances
+    // ids[begin, end) of each leaf entered (leaf may lower ray.tmax; true stops): over the 8-wide form of a
+    // float scene's TLAS (SIMD box tests), else, and whenever counters are asked for (they count binary
+    // nodes), over the binary TLAS.
+    template <class Leaf>
+    void walk_tlas(Ray<T>& ray, TraversalCounters* counters, Leaf&& leaf) const {
+        if constexpr (std::is_same_v<T, float>) {
+            if (!counters && !wide_tlas_.nodes.empty()) {
+                const std::uint32_t* ids = wide_tlas_.prim_ids.data();
+                traverse_wide(wide_tlas_.nodes.data(), ray,
+                              [&](std::uint32_t first, std::uint32_t count) { return leaf(ids, first, first + count); });
+                return;
+            }
+        }
+        const std::uint32_t* ids = tlas_.prim_ids.data();
+        traverse(tlas_, ray, [&](std::uint32_t begin, std::uint32_t end) { return leaf(ids, begin, end); }, counters);
+    }
+
     // Whether the ray's interval meets instance id's world box, as the TLAS traversal tests its nodes (tmax
     // widened by 2 gamma(3), see traverse/ray_single.hpp): a TLAS leaf holds several instances, and carrying
     // the ray into each one's frame and setting up its BLAS traversal costs far more than this test.
@@ -389,6 +414,7 @@ private:
     std::vector<Instance> instances_;
     BinaryBvh<T> tlas_;
     std::vector<Aabb<T>> world_boxes_;  // per instance id, as of the last commit (empty boxes for the dead)
+    WideBvh<8> wide_tlas_;              // float scenes: tlas_ collapsed to 8-wide nodes (empty for double)
     bool dirty_ = false, committed_ = false;
 };
 

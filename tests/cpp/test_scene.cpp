@@ -142,6 +142,34 @@ TEST(Scene, IntersectEqualsBruteForceOverInstances) {
     }
 }
 
+// A float scene walks its TLAS in the 8-wide form; asking for counters takes the binary walk. Over a scene big
+// enough for a TLAS several wide levels deep, and over one instance alone (a TLAS that is one leaf), both walks
+// give the same hits bit for bit, and brute force agrees on a sample.
+TEST(Scene, WideAndBinaryTlasWalksAgree) {
+    for (const std::size_t count : {std::size_t(1), std::size_t(300)}) {
+        Fixture f = make_fixture(13, count, true);
+        const auto rays = scene_rays(17, sanitized_scale(2000));
+        std::size_t hits = 0;
+        for (std::size_t i = 0; i < rays.size(); ++i) {
+            TraversalCounters c{};
+            const SceneHit<float> wide = f.scene.intersect(rays[i]);
+            const SceneHit<float> binary = f.scene.intersect(rays[i], Scene<float>::all_masks, &c);
+            ASSERT_EQ(wide.found(), binary.found()) << "ray " << i;
+            ASSERT_EQ(wide.t, binary.t) << "ray " << i;
+            ASSERT_EQ(wide.instance, binary.instance) << "ray " << i;
+            ASSERT_EQ(wide.prim, binary.prim) << "ray " << i;
+            ASSERT_EQ(f.scene.occluded(rays[i]), f.scene.occluded(rays[i], Scene<float>::all_masks, &c)) << "ray " << i;
+            hits += wide.found();
+            if (i % 10 == 0) {
+                const SceneHit<float> want = brute_intersect(f, rays[i], Scene<float>::all_masks);
+                ASSERT_EQ(wide.found(), want.found()) << "ray " << i;
+                ASSERT_EQ(wide.t, want.t) << "ray " << i;
+            }
+        }
+        EXPECT_GT(hits, 0u);
+    }
+}
+
 TEST(Scene, BatchEqualsSingleAcrossThreads) {
     Fixture f = make_fixture(3, 20, true);
     const auto rays = scene_rays(5, 4000);

@@ -46,9 +46,11 @@ struct RayBoxPrecomputed {
 };
 
 // Returns the entry distance into the box clipped to [tmin, tmax], or +inf when the ray misses it.
+// Always inlined: GCC otherwise leaves it a call in the binary traversal, which in a Scene's TLAS walk was
+// 16% of the samples on its own (inlined: 4-9% more diffuse rays through a 1,000-instance scene).
 // `far_scale` is 1 + 2 gamma(3) for t >= 0 and 1 - 2 gamma(3) for t < 0: it always widens the interval.
 template <class T>
-[[nodiscard]] inline T intersect_box(const RayBoxPrecomputed<T>& r, const Aabb<T>& box, T tmin, T tmax) {
+[[nodiscard]] [[gnu::always_inline]] inline T intersect_box(const RayBoxPrecomputed<T>& r, const Aabb<T>& box, T tmin, T tmax) {
     constexpr T far_scale = T(1) + T(2) * gamma_bound<T>(3);
     constexpr T far_scale_behind = T(1) - T(2) * gamma_bound<T>(3);
     T tn = tmin, tf = tmax;

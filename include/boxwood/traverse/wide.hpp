@@ -204,6 +204,20 @@ template <class Node, bool AnyHit>
     }
 }
 
+// Walks a wide tree (root nodes[0], an inner node) along `ray`, nearest child first, calling
+// leaf(first, count) for each leaf word it enters (see wide_kernel.inl's wide_visit); leaf may lower ray.tmax
+// and returns true to stop.
+template <class Node, class Leaf>
+void traverse_wide(const Node* nodes, Ray<float>& ray, Leaf&& leaf, Isa isa = Isa::best) {
+    switch (resolve(isa)) {
+#if BOXWOOD_X86
+        case Isa::avx512: return detail::wide_avx512::wide_visit<detail::wide_avx512::Lanes<Node::width>, Node>(nodes, ray, leaf);
+        case Isa::avx2: return detail::wide_avx2::wide_visit<detail::wide_avx2::Lanes<Node::width>, Node>(nodes, ray, leaf);
+#endif
+        default: return detail::wide_scalar::wide_visit<detail::wide_scalar::Lanes<Node::width>, Node>(nodes, ray, leaf);
+    }
+}
+
 // A wide all-hits kernel (traverse/wide_kernel.inl's wide_all_kernel): every hit of the ray, unordered,
 // appended to hits.
 template <class Node>

@@ -202,3 +202,68 @@ BOXWOOD_WIDE_TARGET void wide_all_kernel(const Node* nodes, const TriangleBlock*
         word = stack[--size];
     }
 }
+
+// The wide traversal with the leaves left to the caller, for trees whose leaves are not triangle blocks (a
+// Scene's TLAS over instances): nearest child first, the others pushed farthest first, each child entered
+// only while its box starts before ray.tmax (widened as in wide_kernel), which leaf(first, count) may lower
+// after each leaf; a leaf returning true ends the walk. The box tests are wide_kernel's.
+template <class L, class Node, class Leaf>
+BOXWOOD_WIDE_TARGET void wide_visit(const Node* nodes, Ray<float>& ray, Leaf& leaf) {
+    using vf = typename L::vf;
+    constexpr std::size_t N = Node::width;
+    if (!(std::isfinite(ray.org.x) && std::isfinite(ray.org.y) && std::isfinite(ray.org.z) &&
+          std::isfinite(ray.dir.x) && std::isfinite(ray.dir.y) && std::isfinite(ray.dir.z)))
+        return;
+    const WideRay r(ray);
+    constexpr float widen = 2.0f * gamma_bound<float>(3);
+    const vf org[3] = {L::set1(r.org[0]), L::set1(r.org[1]), L::set1(r.org[2])};
+    const vf inv[3] = {L::set1(r.inv[0]), L::set1(r.inv[1]), L::set1(r.inv[2])};
+    const vf vtmin = L::set1(ray.tmin);
+    struct Entry {
+        std::uint32_t word;
+        float t;
+    };
+    Entry stack[(N - 1) * (max_tree_depth + 1) + N];
+    std::size_t size = 0;
+    std::uint32_t word = 0;
+    float box_tmax = ray.tmax * (ray.tmax < 0.0f ? 1.0f - widen : 1.0f + widen);
+    for (;;) {
+        if (!wide::is_leaf(word)) {
+            const Node& node = nodes[word];
+            vf tn;
+            unsigned mask = hit_children<L>(node, r, org, inv, vtmin, L::set1(box_tmax), tn);
+            if (mask) {
+                if ((mask & (mask - 1)) == 0) {
+                    word = node.child[__builtin_ctz(mask)];
+                    continue;
+                }
+                alignas(32) float t[N];
+                L::store(t, tn);
+                Entry hits[N];
+                std::size_t k = 0;
+                for (; mask; mask &= mask - 1) {
+                    const unsigned l = unsigned(__builtin_ctz(mask));
+                    Entry e{node.child[l], t[l]};
+                    std::size_t j = k++;
+                    for (; j > 0 && hits[j - 1].t < e.t; --j) hits[j] = hits[j - 1];
+                    hits[j] = e;
+                }
+                std::memcpy(stack + size, hits, sizeof hits);
+                size += k - 1;
+                word = hits[k - 1].word;
+                continue;
+            }
+        } else {
+            if (leaf(wide::leaf_first(word), wide::leaf_count(word))) return;
+            box_tmax = ray.tmax * (ray.tmax < 0.0f ? 1.0f - widen : 1.0f + widen);
+        }
+        for (;;) {
+            if (size == 0) return;
+            const Entry e = stack[--size];
+            if (e.t <= box_tmax) {
+                word = e.word;
+                break;
+            }
+        }
+    }
+}
