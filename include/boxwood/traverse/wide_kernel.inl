@@ -40,6 +40,37 @@ BOXWOOD_WIDE_TARGET inline void prefetch_child(const Node* nodes, const Triangle
     for (std::size_t o = 0; o < bytes; o += 64) __builtin_prefetch(p + o);
 }
 
+// A traversal stack entry: a child word and the distance at which the ray enters its box.
+struct StackEntry {
+    std::uint32_t word;
+    float t;
+};
+
+// The children of `mask` (at least two) ordered by entry distance tn: the nearest is returned to be visited
+// next, the others pushed farthest first (insertion sort: at most N entries), so the stack pops them near to
+// far. The stack needs N entries of room past `size` for the fixed-size copy.
+template <class L, class Node>
+BOXWOOD_WIDE_TARGET inline std::uint32_t push_sorted_children(const Node& node, unsigned mask, typename L::vf tn,
+                                                              StackEntry* stack, std::size_t& size) {
+    constexpr std::size_t N = Node::width;
+    alignas(32) float t[N];
+    L::store(t, tn);
+    StackEntry hits[N];
+    std::size_t k = 0;
+    for (; mask; mask &= mask - 1) {
+        const unsigned l = unsigned(__builtin_ctz(mask));
+        StackEntry e{node.child[l], t[l]};
+        std::size_t j = k++;
+        for (; j > 0 && hits[j - 1].t < e.t; --j) hits[j] = hits[j - 1];
+        hits[j] = e;
+    }
+    // All N entries in one fixed-size copy (a loop of k - 1 becomes a slow `rep movs`); only the first k - 1
+    // count.
+    std::memcpy(stack + size, hits, sizeof hits);
+    size += k - 1;
+    return hits[k - 1].word;
+}
+
 // Closest hit (AnyHit false: fills `hit`, returns false) or any hit (returns whether one was found).
 template <class L, class Node, bool AnyHit>
 BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blocks, const Ray<float>& ray,
@@ -64,10 +95,7 @@ BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blo
     const vf inv[3] = {L::set1(r.inv[0]), L::set1(r.inv[1]), L::set1(r.inv[2])};
     const vf vtmin = L::set1(tmin);
 
-    struct Entry {
-        std::uint32_t word;
-        float t;
-    };
+    using Entry = StackEntry;
     // Each visited inner node pushes at most N - 1 children and the path holds at most max_tree_depth + 1
     // nodes (the collapse checks the depth), so the stack never holds more than (N - 1) (depth + 1) entries;
     // N more leave room for the fixed-size copy of a node's sorted children below.
@@ -96,23 +124,8 @@ BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blo
                         stack[size++] = Entry{node.child[__builtin_ctz(mask)], -std::numeric_limits<float>::infinity()};
                     continue;
                 }
-                // Nearest child next, the others pushed farthest first (insertion sort: at most N entries).
-                alignas(32) float t[N];
-                L::store(t, tn);
-                Entry hits[N];
-                std::size_t k = 0;
-                for (; mask; mask &= mask - 1) {
-                    const unsigned l = unsigned(__builtin_ctz(mask));
-                    Entry e{node.child[l], t[l]};
-                    std::size_t j = k++;
-                    for (; j > 0 && hits[j - 1].t < e.t; --j) hits[j] = hits[j - 1];
-                    hits[j] = e;
-                }
-                // All N entries in one fixed-size copy (a loop of k - 1 becomes a slow `rep movs`); only the
-                // first k - 1 count.
-                std::memcpy(stack + size, hits, sizeof hits);
-                size += k - 1;
-                word = hits[k - 1].word;
+                // Nearest child next, the others pushed farthest first.
+                word = push_sorted_children<L>(node, mask, tn, stack, size);
                 continue;
             }
         } else {
@@ -219,10 +232,7 @@ BOXWOOD_WIDE_TARGET void wide_visit(const Node* nodes, Ray<float>& ray, Leaf& le
     const vf org[3] = {L::set1(r.org[0]), L::set1(r.org[1]), L::set1(r.org[2])};
     const vf inv[3] = {L::set1(r.inv[0]), L::set1(r.inv[1]), L::set1(r.inv[2])};
     const vf vtmin = L::set1(ray.tmin);
-    struct Entry {
-        std::uint32_t word;
-        float t;
-    };
+    using Entry = StackEntry;
     Entry stack[(N - 1) * (max_tree_depth + 1) + N];
     std::size_t size = 0;
     std::uint32_t word = 0;
@@ -237,20 +247,7 @@ BOXWOOD_WIDE_TARGET void wide_visit(const Node* nodes, Ray<float>& ray, Leaf& le
                     word = node.child[__builtin_ctz(mask)];
                     continue;
                 }
-                alignas(32) float t[N];
-                L::store(t, tn);
-                Entry hits[N];
-                std::size_t k = 0;
-                for (; mask; mask &= mask - 1) {
-                    const unsigned l = unsigned(__builtin_ctz(mask));
-                    Entry e{node.child[l], t[l]};
-                    std::size_t j = k++;
-                    for (; j > 0 && hits[j - 1].t < e.t; --j) hits[j] = hits[j - 1];
-                    hits[j] = e;
-                }
-                std::memcpy(stack + size, hits, sizeof hits);
-                size += k - 1;
-                word = hits[k - 1].word;
+                word = push_sorted_children<L>(node, mask, tn, stack, size);
                 continue;
             }
         } else {
