@@ -202,9 +202,9 @@ template <class T>
 void check_max_distance(T max_distance) {
     if (!(max_distance >= T(0))) throw std::invalid_argument("max_distance must be >= 0 (inf for no limit)");
 }
-}  // namespace detail
 
-namespace detail {
+// closest_point with the search started from bound2 (as in start_radius2; inf: none). The caller checks
+// max_distance.
 template <class T>
 [[nodiscard]] ClosestPoint<T> closest_point_bounded(const MeshBvh<T>& mesh, const Vec3<T>& p, T max_distance, T bound2) {
     PointTriangleResult<T> r{};

@@ -40,6 +40,14 @@ BOXWOOD_WIDE_TARGET inline void prefetch_child(const Node* nodes, const Triangle
     for (std::size_t o = 0; o < bytes; o += 64) __builtin_prefetch(p + o);
 }
 
+// Whether the ray's origin and direction are finite. Every wide walk turns other rays away (they hit nothing,
+// as the binary path's slab test never accepts one): their NaN slab distances would let them into empty
+// lanes, whose infinite boxes are otherwise what keeps traversal out of them.
+BOXWOOD_WIDE_TARGET inline bool finite_ray(const Ray<float>& ray) {
+    return std::isfinite(ray.org.x) && std::isfinite(ray.org.y) && std::isfinite(ray.org.z) &&
+           std::isfinite(ray.dir.x) && std::isfinite(ray.dir.y) && std::isfinite(ray.dir.z);
+}
+
 // A traversal stack entry: a child word and the distance at which the ray enters its box.
 struct StackEntry {
     std::uint32_t word;
@@ -77,12 +85,7 @@ BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blo
                                      Hit<float>& hit, TraversalCounters* counters) {
     using vf = typename L::vf;
     constexpr std::size_t N = Node::width;
-    // A ray with a non-finite origin or direction hits nothing (the binary path's slab test never accepts
-    // one). It must be turned away here: its NaN slab distances would let it into empty lanes, whose
-    // infinite boxes are otherwise what keeps traversal out of them.
-    if (!(std::isfinite(ray.org.x) && std::isfinite(ray.org.y) && std::isfinite(ray.org.z) &&
-          std::isfinite(ray.dir.x) && std::isfinite(ray.dir.y) && std::isfinite(ray.dir.z)))
-        return false;
+    if (!finite_ray(ray)) return false;
     const WideRay r(ray);
     const WatertightRay<float> wr(ray);
     const BlockRay br(wr);
@@ -170,9 +173,7 @@ BOXWOOD_WIDE_TARGET void wide_all_kernel(const Node* nodes, const TriangleBlock*
                                          std::vector<Hit<float>>& hits) {
     using vf = typename L::vf;
     constexpr std::size_t N = Node::width;
-    if (!(std::isfinite(ray.org.x) && std::isfinite(ray.org.y) && std::isfinite(ray.org.z) &&
-          std::isfinite(ray.dir.x) && std::isfinite(ray.dir.y) && std::isfinite(ray.dir.z)))
-        return;  // as wide_kernel: a non-finite ray hits nothing
+    if (!finite_ray(ray)) return;
     const WideRay r(ray);
     const WatertightRay<float> wr(ray);
     const BlockRay br(wr);
@@ -224,9 +225,7 @@ template <class L, class Node, class Leaf>
 BOXWOOD_WIDE_TARGET void wide_visit(const Node* nodes, Ray<float>& ray, Leaf& leaf) {
     using vf = typename L::vf;
     constexpr std::size_t N = Node::width;
-    if (!(std::isfinite(ray.org.x) && std::isfinite(ray.org.y) && std::isfinite(ray.org.z) &&
-          std::isfinite(ray.dir.x) && std::isfinite(ray.dir.y) && std::isfinite(ray.dir.z)))
-        return;
+    if (!finite_ray(ray)) return;
     const WideRay r(ray);
     constexpr float widen = 2.0f * gamma_bound<float>(3);
     const vf org[3] = {L::set1(r.org[0]), L::set1(r.org[1]), L::set1(r.org[2])};
