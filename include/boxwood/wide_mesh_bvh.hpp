@@ -47,10 +47,11 @@ template <class Node = WideNode<8>>
     constexpr std::size_t N = Node::width;
     if (triangles.size() != bvh.prim_ids.size())
         throw std::invalid_argument("build_wide_mesh_bvh: need one triangle per primitive slot of the tree");
-    WideBvh<N> tree = WideCollapse<N>::collapse(bvh, config);
+    std::vector<std::uint32_t> slots;  // the binary slot (index into triangles) of each of tree's prim_ids
+    WideBvh<N> tree = WideCollapse<N>::collapse(bvh, config, pool, &slots);
     WideMeshBvh<Node> out;
     if (tree.empty()) return out;
-    // Leaves in node order get consecutive blocks; a leaf's triangles come from the mesh by caller index.
+    // Leaves in node order get consecutive blocks.
     struct Leaf {
         std::uint32_t first_id, count, first_block;
     };
@@ -65,19 +66,13 @@ template <class Node = WideNode<8>>
             node.child[l] = wide::leaf_word(blocks, nb);
             blocks += nb;
         }
-    // Caller id -> a slot holding that triangle (a spatial split tree lists some ids in several slots, all
-    // holding the same triangle).
-    std::uint32_t max_id = 0;
-    for (const std::uint32_t id : bvh.prim_ids) max_id = id > max_id ? id : max_id;
-    std::vector<std::uint32_t> slot_of(std::size_t(max_id) + 1);
-    for (std::size_t slot = 0; slot < bvh.prim_ids.size(); ++slot) slot_of[bvh.prim_ids[slot]] = std::uint32_t(slot);
     out.blocks.resize(blocks);
     parallel_for(pool, 0, leaves.size(), 1 << 12, [&](std::size_t b, std::size_t e) {
         Triangle<float> tris[wide::max_leaf_count];
         for (std::size_t i = b; i < e; ++i) {
             const Leaf& leaf = leaves[i];
             const std::span<const std::uint32_t> ids(tree.prim_ids.data() + leaf.first_id, leaf.count);
-            for (std::size_t k = 0; k < ids.size(); ++k) tris[k] = triangles[slot_of[ids[k]]];
+            for (std::size_t k = 0; k < ids.size(); ++k) tris[k] = triangles[slots[leaf.first_id + k]];
             pack_triangle_blocks(std::span<const Triangle<float>>(tris, leaf.count), ids, out.blocks.data() + leaf.first_block);
         }
     });

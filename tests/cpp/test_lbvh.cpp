@@ -260,6 +260,47 @@ TEST(Lbvh, TraversalAgreesWithTheOracle) {
     EXPECT_EQ(compare_with_oracle<double>(build_mesh_with<LbvhBuilder<double>>(dtris, {}, &pool), dtris, 1000, 8), 0);
 }
 
+// ------------------------------------------------------------------------ collapse while building
+
+// build_collapsed makes collapse_leaves' decisions as it builds: the bytes must be that pass's over the
+// uncollapsed tree, for every leaf limit and cost ratio, including limits that collapse the tree's top
+// (above the parallel subtrees) and costs that collapse everything or nothing.
+TEST(Lbvh, CollapsingWhileBuildingGivesTheCollapsePassBytes) {
+    ThreadPool two(2), three(3);
+    std::vector<std::pair<std::string, std::vector<Aabb<float>>>> inputs;
+    for (const auto& [name, tris] : degenerate_sets()) inputs.push_back({name, boxes_of(tris)});
+    inputs.push_back({"one", boxes_of<float>({tri_at({1, 2, 3}, 1)})});
+    inputs.push_back({"soup 70000", boxes_of(make_soup(70000, 17))});
+    inputs.push_back({"sphere", boxes_of(make_sphere(6).triangles())});
+    inputs.push_back({"chain of codes", chain_of_codes(300)});
+    std::vector<CollapseConfig> configs;
+    for (std::size_t leaf : {std::size_t{1}, std::size_t{2}, std::size_t{4}, std::size_t{8}, std::size_t{100000}})
+        configs.push_back({leaf, {}});
+    configs.push_back({8, {0.0f, 1.0f}});     // free traversal: nothing collapses
+    configs.push_back({16, {1.0f, 0.0f}});    // free intersection: everything up to the limit does
+    configs.push_back({1 << 20, {1.0f, 0.0f}});  // ... the whole tree, into one leaf
+    configs.push_back({6, {1.2f, 0.3f}});
+    for (const auto& [name, boxes] : inputs) {
+        SCOPED_TRACE(name);
+        for (MortonBits bits : {MortonBits::b30, MortonBits::b63}) {
+            const BinaryBvh<float> tree = Builder::build(boxes, with_bits(bits));
+            for (const CollapseConfig& c : configs) {
+                SCOPED_TRACE(testing::Message() << "max_leaf_size " << c.max_leaf_size << ", ct "
+                                                << c.sah.traversal_cost << ", ci " << c.sah.intersection_cost);
+                const BinaryBvh<float> want = collapse_leaves(tree, c);
+                for (ThreadPool* pool : {static_cast<ThreadPool*>(nullptr), &two, &three}) {
+                    const BinaryBvh<float> got = Builder::build_collapsed(boxes, with_bits(bits), c, pool);
+                    ASSERT_TRUE(same_tree(got, want)) << (pool ? pool->size() : 0) << " threads";
+                }
+                EXPECT_EQ(check_tree<float>(want, boxes, {c.max_leaf_size, true}), "");
+            }
+        }
+    }
+    EXPECT_THROW((void)Builder::build_collapsed(inputs[0].second, Config{}, {0, {}}), std::invalid_argument);
+    EXPECT_THROW((void)Builder::build_collapsed(inputs[0].second, Config{}, {4, {-1.0f, 1.0f}}), std::invalid_argument);
+    EXPECT_TRUE(Builder::build_collapsed({}, Config{}, {}).empty());
+}
+
 // -------------------------------------------------------------------------------------- quality
 
 // The SAH cost of the part of the tree inside `region`, relative to the region's area: the whole tree's

@@ -146,6 +146,57 @@ TEST(WideCollapse, ValidTreesForEveryWidthAndLeafSize) {
     }
 }
 
+// The same tree with its sibling pairs stored in reverse order, so that children come before their parents:
+// the collapse must not rely on the builders' layout.
+BinaryBvh<float> pairs_reversed(const BinaryBvh<float>& bvh) {
+    const std::size_t m = bvh.nodes.size(), pairs = (m - 1) / 2;
+    auto moved = [&](std::uint32_t i) { return i == 0 ? 0u : std::uint32_t(1 + 2 * (pairs - 1 - (i - 1) / 2) + (i - 1) % 2); };
+    BinaryBvh<float> out = bvh;
+    for (std::uint32_t i = 0; i < m; ++i) {
+        BinaryNode<float> n = bvh.nodes[i];
+        if (!n.is_leaf()) n.index = moved(n.index);
+        out.nodes[moved(i)] = n;
+    }
+    return out;
+}
+
+TEST(WideCollapse, SameBytesForAnyPoolAndAnyBinaryLayout) {
+    ThreadPool one(1), two(2), three(3);
+    std::vector<Case> all = cases();
+    all.push_back({"soup 60000", make_soup(60000, 12, 100.0f), 4});
+    for (const Case& c : all) {
+        SCOPED_TRACE(c.name);
+        BinnedSahBuilder<float>::Config bc;
+        bc.max_leaf_size = c.binary_leaf;
+        const MeshBvh<float> mesh = build_mesh_bvh<float>(c.tris, bc);
+        const std::vector<Aabb<float>> boxes = boxes_of(c.tris);
+        const BinaryBvh<float> reversed = pairs_reversed(mesh.bvh);
+        ASSERT_EQ(check_tree<float>(reversed, boxes, {c.binary_leaf, false}), "");
+        for (std::size_t leaf : {std::size_t{1}, std::size_t{4}, std::size_t{16}}) {
+            std::vector<std::uint32_t> slots;
+            const auto want = WideCollapse<8>::collapse(mesh.bvh, {leaf}, nullptr, &slots);
+            ASSERT_EQ(check_wide<8>(want, mesh.bvh, boxes, leaf), "");
+            // slots name where each of the wide tree's primitives sits in the binary tree.
+            ASSERT_EQ(slots.size(), want.prim_ids.size());
+            std::vector<int> seen(slots.size(), 0);
+            for (std::size_t k = 0; k < slots.size(); ++k) {
+                ASSERT_LT(slots[k], mesh.bvh.prim_ids.size());
+                EXPECT_EQ(seen[slots[k]]++, 0) << "slot " << slots[k] << " twice";
+                EXPECT_EQ(want.prim_ids[k], mesh.bvh.prim_ids[slots[k]]);
+            }
+            for (ThreadPool* pool : {&one, &two, &three}) {
+                std::vector<std::uint32_t> pooled_slots;
+                EXPECT_TRUE(same_wide<8>(want, WideCollapse<8>::collapse(mesh.bvh, {leaf}, pool, &pooled_slots)))
+                    << pool->size() << " threads, leaf " << leaf;
+                EXPECT_EQ(pooled_slots, slots);
+                EXPECT_TRUE(same_wide<4>(WideCollapse<4>::collapse(mesh.bvh, {leaf}),
+                                         WideCollapse<4>::collapse(mesh.bvh, {leaf}, pool)));
+            }
+            EXPECT_TRUE(same_wide<8>(want, WideCollapse<8>::collapse(reversed, {leaf}, &two))) << "leaf " << leaf;
+        }
+    }
+}
+
 TEST(WideCollapse, EmptyInputAndBadConfig) {
     EXPECT_TRUE(WideCollapse<8>::collapse(BinaryBvh<float>{}).empty());
     EXPECT_TRUE(build_wide_mesh_bvh<WideNode<8>>(MeshBvh<float>{}).empty());

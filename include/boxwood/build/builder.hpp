@@ -127,14 +127,16 @@ namespace detail {
 // The recipe's steps after the builder: the leaf collapse where the builder needs it, then the optimizer.
 // The treelet optimizer ends with the collapse itself and works best on one-primitive leaves (Karras &
 // Aila restructure before collapsing), so it takes such a builder's tree uncollapsed.
+// `collapsed`: the builder has already applied recipe.collapse (LBVH does it as it builds).
 template <class T>
-[[nodiscard]] BinaryBvh<T> finish_recipe(BinaryBvh<T> bvh, const BuildRecipe<T>& recipe, ThreadPool* pool) {
+[[nodiscard]] BinaryBvh<T> finish_recipe(BinaryBvh<T> bvh, const BuildRecipe<T>& recipe, ThreadPool* pool,
+                                         bool collapsed = false) {
     if (recipe.optimizer == OptimizerKind::treelet) {
         typename TreeletOptimizer<T>::Config treelet = recipe.treelet;
         treelet.collapse = recipe.collapse;
         return TreeletOptimizer<T>::optimize(bvh, treelet, pool);
     }
-    if (needs_collapse(recipe.builder)) bvh = collapse_leaves(bvh, recipe.collapse, pool);
+    if (needs_collapse(recipe.builder) && !collapsed) bvh = collapse_leaves(bvh, recipe.collapse, pool);
     if (recipe.optimizer == OptimizerKind::reinsertion)
         bvh = ReinsertionOptimizer<T>::optimize(bvh, recipe.reinsertion, pool);
     return bvh;
@@ -147,16 +149,21 @@ template <class T>
 [[nodiscard]] BinaryBvh<T> build_bvh(std::span<const Aabb<T>> boxes, const BuildRecipe<T>& recipe,
                                      ThreadPool* pool = nullptr) {
     BinaryBvh<T> bvh;
+    // The treelet optimizer takes one-primitive leaves; otherwise LBVH collapses as it builds.
+    const bool collapsed = recipe.builder == BuilderKind::lbvh && recipe.optimizer != OptimizerKind::treelet;
     switch (recipe.builder) {
         case BuilderKind::binned_sah: bvh = BinnedSahBuilder<T>::build(boxes, recipe.binned_sah, pool); break;
         case BuilderKind::sweep_sah: bvh = SweepSahBuilder<T>::build(boxes, recipe.sweep_sah, pool); break;
-        case BuilderKind::lbvh: bvh = LbvhBuilder<T>::build(boxes, recipe.lbvh, pool); break;
+        case BuilderKind::lbvh:
+            bvh = collapsed ? LbvhBuilder<T>::build_collapsed(boxes, recipe.lbvh, recipe.collapse, pool)
+                            : LbvhBuilder<T>::build(boxes, recipe.lbvh, pool);
+            break;
         case BuilderKind::ploc: bvh = PlocBuilder<T>::build(boxes, recipe.ploc, pool); break;
         case BuilderKind::hlbvh: bvh = HlbvhBuilder<T>::build(boxes, recipe.hlbvh, pool); break;
         case BuilderKind::spatial_split:
             throw std::invalid_argument("builder spatial_split needs triangles: use build_mesh_bvh");
     }
-    return detail::finish_recipe(std::move(bvh), recipe, pool);
+    return detail::finish_recipe(std::move(bvh), recipe, pool, collapsed);
 }
 
 }  // namespace boxwood

@@ -10,6 +10,7 @@
 //   C_leaf(n) = intersection_cost * N(n) * A(n)       (N(n) <= max_leaf_size),
 // where the subtree's cost is traversal_cost * A(n) plus its children's (already collapsed) costs. This
 // is the optimal cut of the given tree under the SAH, so the result never costs more than the input.
+// (LbvhBuilder::build_collapsed makes the same decisions while it builds; this pass takes any tree.)
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -33,14 +34,21 @@ struct CollapseConfig {
 // gathered from its leaves (they need not be contiguous in the input). Boxes are kept: a collapsed leaf
 // has its subtree root's box. Threads: the pool's, or the caller's alone when pool is null; the result's
 // bytes do not depend on which.
-template <class T>
-[[nodiscard]] BinaryBvh<T> collapse_leaves(const BinaryBvh<T>& bvh, const CollapseConfig& config,
-                                           ThreadPool* pool = nullptr) {
+namespace detail {
+inline void check_collapse_config(const CollapseConfig& config) {
     if (config.max_leaf_size < 1 || config.max_leaf_size > std::size_t{0xFFFFFFFFu})
         throw std::invalid_argument("max_leaf_size must be in [1, 2^32)");
     const float ct = config.sah.traversal_cost, ci = config.sah.intersection_cost;
     if (!(ct >= 0.0f && ci >= 0.0f && std::isfinite(ct) && std::isfinite(ci)))
         throw std::invalid_argument("SAH costs must be finite and non-negative");
+}
+}  // namespace detail
+
+template <class T>
+[[nodiscard]] BinaryBvh<T> collapse_leaves(const BinaryBvh<T>& bvh, const CollapseConfig& config,
+                                           ThreadPool* pool = nullptr) {
+    detail::check_collapse_config(config);
+    const float ct = config.sah.traversal_cost, ci = config.sah.intersection_cost;
     if (bvh.empty()) return {};
 
     const std::vector<BinaryNode<T>>& nodes = bvh.nodes;

@@ -7,14 +7,18 @@
 // duplicate codes are told apart by augmenting each code with its index in the sorted order (section 4).
 //
 // The build is one parallel pass per step: centre bounds, codes, radix sort, then one top-down pass that
-// finds every node's split, writes the final layout (siblings adjacent, depth first, as BinnedSahBuilder
-// leaves it) and computes boxes on the way back up. Karras finds each inner node's range and split
-// independently, searching for both, because a GPU has no top-down pass to tell a node its range; here
-// the pass hands whole subtrees to the pool as tasks and each node inherits its range from its parent,
-// so only the split search remains (a binary search, a third of Karras's per-node work; the tree is the
-// same, which the tests check against the radix tree's definition). The pass needs neither parent links
-// nor atomic visit counters, and every node's place follows from the tree alone (the children of the
-// inner node ranked r in depth-first order sit at 2r + 1 and 2r + 2), so the bytes do not depend on the
+// finds every node's split and computes boxes on the way back up. Karras finds each inner node's range and
+// split independently, searching for both, because a GPU has no top-down pass to tell a node its range;
+// here the pass hands whole subtrees to the pool as tasks and each node inherits its range from its
+// parent, so only the split search remains (a binary search, a third of Karras's per-node work; the tree
+// is the same, which the tests check against the radix tree's definition). The pass needs neither parent
+// links nor atomic visit counters.
+//
+// The SAH leaf collapse (collapse.hpp) can run inside the same pass (build_collapsed): a node's cost is
+// known once its children are written, and a node that becomes a leaf drops the descendants just written
+// behind it. Each task writes its subtree depth first into its own stretch of a scratch array, and a last
+// parallel copy moves the stretches to their places, so the output is in the tree contract's layout
+// (siblings adjacent, depth first, as BinnedSahBuilder leaves it) and its bytes do not depend on the
 // number of threads.
 //
 // Depth: a radix tree is as deep as the code has bits, plus the index bits of duplicate runs (63-bit
@@ -23,7 +27,8 @@
 // radix split would break that, the range is split at its middle instead, which halves it and so always
 // fits. Only nodes near the limit are affected.
 //
-// Leaves hold one primitive each; collapsing them into SAH-sized leaves is the optimiser's job.
+// build leaves one primitive per leaf (for optimizers that want them, like treelet restructuring);
+// build_collapsed gives the leaves the SAH chooses.
 #include <algorithm>
 #include <bit>
 #include <cstddef>
@@ -33,6 +38,7 @@
 #include <stdexcept>
 #include <vector>
 
+#include "boxwood/build/collapse.hpp"
 #include "boxwood/build/config.hpp"
 #include "boxwood/build/morton.hpp"
 #include "boxwood/build/node_storage.hpp"
@@ -56,19 +62,32 @@ public:
     // holds one primitive.
     [[nodiscard]] static BinaryBvh<T> build(std::span<const Aabb<T>> boxes, const Config& config,
                                             ThreadPool* pool = nullptr) {
+        return build_collapsed(boxes, config, CollapseConfig{.max_leaf_size = 1}, pool);
+    }
+
+    // The same tree with the SAH leaf collapse applied as it is built: the bytes of
+    // collapse_leaves(build(boxes, config, pool), collapse), without a second pass over the tree.
+    [[nodiscard]] static BinaryBvh<T> build_collapsed(std::span<const Aabb<T>> boxes, const Config& config,
+                                                      const CollapseConfig& collapse, ThreadPool* pool = nullptr) {
         if (config.bits != MortonBits::b30 && config.bits != MortonBits::b63)
             throw std::invalid_argument("bits must be MortonBits::b30 or MortonBits::b63");
         if (boxes.size() >= (std::size_t{1} << 31)) throw std::invalid_argument("too many primitives");
-        return config.bits == MortonBits::b30 ? run<std::uint32_t>(boxes, pool) : run<std::uint64_t>(boxes, pool);
+        detail::check_collapse_config(collapse);
+        return config.bits == MortonBits::b30 ? run<std::uint32_t>(boxes, collapse, pool)
+                                              : run<std::uint64_t>(boxes, collapse, pool);
     }
 
 private:
     static constexpr std::uint32_t prefetch_distance = 64;  // leaves
 
-    // The sorted primitives [a, b] to emit at nodes[pos]; `rank` is the node's place among inner nodes in
-    // depth-first order.
+    // The sorted primitives [a, b] under a node `depth` levels below the root.
     struct Sub {
-        std::uint32_t a, b, pos, rank, depth;
+        std::uint32_t a, b, depth;
+    };
+
+    struct Part {
+        Aabb<T> box;
+        double cost;  // SAH cost of the node after collapsing below, unnormalised
     };
 
     template <class Key>
@@ -77,7 +96,6 @@ private:
         std::int64_t n;
         const Aabb<T>* boxes;
         const std::uint32_t* ids;
-        BinaryNode<T>* out;
 
         // Length of the common prefix of the augmented codes (code, index) at i and j, both in [0, n). For
         // 30-bit codes the augmented code fits one 64-bit word, which spares a branch.
@@ -106,15 +124,21 @@ private:
             std::uint32_t gamma = split(s.a, s.b);
             const std::uint32_t larger = std::max(gamma - s.a + 1, s.b - gamma);
             if (s.depth + 1 + std::bit_width(larger - 1) > max_tree_depth) gamma = s.a + (s.b - s.a) / 2;
-            const std::uint32_t first = 2 * s.rank + 1;
-            c[0] = {s.a, gamma, first, s.rank + 1, s.depth + 1};
-            c[1] = {gamma + 1, s.b, first + 1, s.rank + (gamma - s.a + 1), s.depth + 1};
+            c[0] = {s.a, gamma, s.depth + 1};
+            c[1] = {gamma + 1, s.b, s.depth + 1};
         }
 
-        // Writes the subtree of s into out, its box included. (Boxes go through the nodes just written,
-        // which are in cache, rather than through return values.)
-        void emit(const Sub& s) const {
-            BinaryNode<T>& node = out[s.pos];
+        // SAH leaf collapse during the build: a subtree of at most max_leaf primitives becomes one leaf
+        // where ci * N * A is no dearer than its split cost (ct * A + its children's costs), the decision
+        // and the double arithmetic of collapse_leaves (collapse.hpp), so the bytes are that pass's. Its
+        // primitives are already contiguous in sorted order, so a collapsed leaf just indexes them.
+        double ct = 1, ci = 1;
+        std::uint32_t max_leaf = 1;
+
+        // Writes the node of range s into `node` and its descendants from region[end] on, in the tree
+        // contract's layout (its children's pair first, then the left child's descendants, then the
+        // right's). Inner nodes' child indices are relative to region; leaves index the sorted primitives.
+        Part place(const Sub& s, BinaryNode<T>& node, BinaryNode<T>* region, std::uint32_t& end) const {
             if (s.a == s.b) {
                 // Leaves come in sorted order but their boxes in input order: fetch ahead, or every leaf
                 // waits for a cache miss.
@@ -124,28 +148,56 @@ private:
                 node.hi = box.hi;
                 node.index = s.a;
                 node.prim_count = 1;
-                return;
+                return {box, double(ci) * double(box.half_area())};
             }
             Sub c[2];
             children(s, c);
-            emit(c[0]);
-            emit(c[1]);
-            bound(node, c[0].pos);
-        }
-
-        // An inner node's box from its children's, and its child index.
-        void bound(BinaryNode<T>& node, std::uint32_t first) const {
-            const BinaryNode<T>& l = out[first];
-            const BinaryNode<T>& r = out[first + 1];
-            node.lo = min(l.lo, r.lo);
-            node.hi = max(l.hi, r.hi);
-            node.index = first;
+            const std::uint32_t pair = end;
+            end += 2;
+            const Part l = place(c[0], region[pair], region, end);
+            const Part r = place(c[1], region[pair + 1], region, end);
+            const Aabb<T> box{min(l.box.lo, r.box.lo), max(l.box.hi, r.box.hi)};
+            node.lo = box.lo;
+            node.hi = box.hi;
+            const double area = double(box.half_area());
+            const double split = ct * area + l.cost + r.cost;
+            const std::uint32_t count = s.b - s.a + 1;
+            if (count <= max_leaf) {
+                const double leaf = ci * area * double(count);
+                if (leaf <= split) {
+                    end = pair;  // drop the subtree just written
+                    node.index = s.a;
+                    node.prim_count = count;
+                    return {box, leaf};
+                }
+            }
+            node.index = pair;
             node.prim_count = 0;
+            return {box, split};
         }
     };
 
+    // A node of the tree's top, expanded serially; child[k] is a top index, or ~f for frontier item f.
+    struct TopNode {
+        Sub s;
+        std::uint32_t child[2];
+        Aabb<T> box;
+        double cost = 0;
+        std::uint32_t out_nodes = 0;  // nodes its subtree has in the output
+        bool leaf = false;            // collapsed
+    };
+    // A subtree emitted by one task into region [2a, 2b + 2) of the scratch (a range of k primitives has
+    // at most 2k - 2 descendants).
+    struct FrontItem {
+        Sub s;
+        BinaryNode<T> root;
+        Part part;
+        std::uint32_t descendants = 0;
+        std::uint32_t slot = 0, pair = 0;  // where root and descendants go in the output
+    };
+
     template <class Key>
-    static BinaryBvh<T> run(std::span<const Aabb<T>> boxes, ThreadPool* pool) {
+    static BinaryBvh<T> run(std::span<const Aabb<T>> boxes, const CollapseConfig& collapse, ThreadPool* pool) {
         const std::size_t n = boxes.size();
         BinaryBvh<T> bvh;
         if (n == 0) return bvh;
@@ -155,36 +207,102 @@ private:
         bvh.prim_ids.resize(n);
         morton_sort<Key, T>(boxes, {codes.get(), n}, bvh.prim_ids, {key_scratch.get(), n}, {id_scratch.get(), n}, pool);
 
-        allocate_nodes(bvh.nodes, 2 * n - 1);
-        const Tree<Key> writer{codes.get(), std::int64_t(n), boxes.data(), bvh.prim_ids.data(), bvh.nodes.data()};
-        // The top of the tree is expanded here; the subtrees below it are emitted in parallel, and then the
-        // top's boxes are filled in bottom-up (its nodes in reverse depth-first order).
+        Tree<Key> tree{codes.get(), std::int64_t(n), boxes.data(), bvh.prim_ids.data()};
+        tree.ct = double(collapse.sah.traversal_cost);
+        tree.ci = double(collapse.sah.intersection_cost);
+        tree.max_leaf = std::uint32_t(collapse.max_leaf_size);
+        // The top of the tree is expanded here, the subtrees below it are emitted in parallel, and then the
+        // top is finished bottom-up (in reverse of the order it was expanded in) and everything is copied
+        // to its place in the output.
         const std::size_t threads = pool ? pool->size() : 1;
         const std::size_t grain = threads > 1 ? std::max<std::size_t>(n / (threads * 8), 4096) : n;
-        std::vector<Sub> frontier, stack{{0, std::uint32_t(n - 1), 0, 0, 0}};
-        std::vector<std::uint32_t> top;
-        while (!stack.empty()) {
-            const Sub s = stack.back();
-            stack.pop_back();
+        std::vector<TopNode> top;
+        std::vector<FrontItem> front;
+        auto expand = [&](const Sub& s) -> std::uint32_t {
             if (std::size_t(s.b - s.a) + 1 <= grain) {
-                frontier.push_back(s);
+                front.push_back({s, {}, {}});
+                return ~std::uint32_t(front.size() - 1);
+            }
+            top.push_back({s, {}, {}});
+            return std::uint32_t(top.size() - 1);
+        };
+        expand({0, std::uint32_t(n - 1), 0});
+        for (std::size_t t = 0; t < top.size(); ++t) {
+            Sub c[2];
+            tree.children(top[t].s, c);
+            for (int k = 0; k < 2; ++k) top[t].child[k] = expand(c[k]);
+        }
+        std::vector<BinaryNode<T>> scratch;
+        allocate_nodes(scratch, 2 * n);
+        parallel_for(pool, 0, front.size(), 1, [&](std::size_t b, std::size_t e) {
+            for (std::size_t k = b; k < e; ++k) {
+                FrontItem& f = front[k];
+                f.part = tree.place(f.s, f.root, scratch.data() + 2 * std::size_t(f.s.a), f.descendants);
+            }
+        });
+        auto part_of = [&](std::uint32_t c) {
+            return c < top.size() ? std::pair{top[c].box, top[c].cost} : std::pair{front[~c].part.box, front[~c].part.cost};
+        };
+        auto out_nodes = [&](std::uint32_t c) {
+            if (c < top.size()) return top[c].out_nodes;
+            return front[~c].root.is_leaf() ? 1u : 1 + front[~c].descendants;
+        };
+        for (std::size_t t = top.size(); t-- > 0;) {
+            TopNode& node = top[t];
+            const auto [lbox, lcost] = part_of(node.child[0]);
+            const auto [rbox, rcost] = part_of(node.child[1]);
+            node.box = {min(lbox.lo, rbox.lo), max(lbox.hi, rbox.hi)};
+            const double area = double(node.box.half_area());
+            node.cost = tree.ct * area + lcost + rcost;
+            const std::uint32_t count = node.s.b - node.s.a + 1;
+            node.leaf = count <= tree.max_leaf && tree.ci * area * double(count) <= node.cost;
+            if (node.leaf) node.cost = tree.ci * area * double(count);
+            node.out_nodes = node.leaf ? 1 : 1 + out_nodes(node.child[0]) + out_nodes(node.child[1]);
+        }
+
+        allocate_nodes(bvh.nodes, out_nodes(top.empty() ? ~0u : 0u));
+        BinaryNode<T>* out = bvh.nodes.data();
+        // Places the top (pre-order from the root, each node's pair followed by its left child's
+        // descendants), then the frontier subtrees that survive, each shifted to its pair.
+        std::vector<std::uint32_t> placed;
+        struct Item {
+            std::uint32_t id, slot, pair;
+        };
+        std::vector<Item> stack{{top.empty() ? ~0u : 0u, 0, 1}};
+        while (!stack.empty()) {
+            const Item it = stack.back();
+            stack.pop_back();
+            if (it.id >= top.size()) {
+                FrontItem& f = front[~it.id];
+                f.slot = it.slot;
+                f.pair = it.pair;
+                placed.push_back(~it.id);
                 continue;
             }
-            Sub c[2];
-            writer.children(s, c);
-            writer.out[s.pos].index = c[0].pos;
-            writer.out[s.pos].prim_count = 0;
-            top.push_back(s.pos);
-            stack.push_back(c[1]);
-            stack.push_back(c[0]);
+            const TopNode& node = top[it.id];
+            out[it.slot].set_bounds(node.box);
+            if (node.leaf) {
+                out[it.slot].index = node.s.a;
+                out[it.slot].prim_count = node.s.b - node.s.a + 1;
+                continue;
+            }
+            out[it.slot].index = it.pair;
+            out[it.slot].prim_count = 0;
+            stack.push_back({node.child[1], it.pair + 1, it.pair + 1 + out_nodes(node.child[0])});
+            stack.push_back({node.child[0], it.pair, it.pair + 2});
         }
-        parallel_for(pool, 0, frontier.size(), 1, [&](std::size_t b, std::size_t e) {
-            for (std::size_t k = b; k < e; ++k) writer.emit(frontier[k]);
+        parallel_for(pool, 0, placed.size(), 1, [&](std::size_t b, std::size_t e) {
+            for (std::size_t k = b; k < e; ++k) {
+                const FrontItem& f = front[placed[k]];
+                auto shift = [&](BinaryNode<T> node) {
+                    if (!node.is_leaf()) node.index += f.pair;
+                    return node;
+                };
+                out[f.slot] = shift(f.root);
+                const BinaryNode<T>* region = scratch.data() + 2 * std::size_t(f.s.a);
+                for (std::uint32_t i = 0; i < f.descendants; ++i) out[f.pair + i] = shift(region[i]);
+            }
         });
-        for (std::size_t k = top.size(); k-- > 0;) {
-            BinaryNode<T>& node = writer.out[top[k]];
-            writer.bound(node, node.index);
-        }
         return bvh;
     }
 };
