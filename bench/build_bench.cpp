@@ -7,7 +7,7 @@
 //   /tmp/build_bench [--reps N] [--builders a,b,...] [scene ...]   (default: dragon, from ../shared/scenes)
 //
 // Columns: boxes (triangle bounds), build (the builder), collapse (SAH leaf collapse, for builders that
-// leave one primitive per leaf; LBVH collapses as it builds, inside its build column), order (triangles in leaf order), wide (the 8-wide form), total; and the
+// leave one primitive per leaf; LBVH and PLOC collapse as they build, inside their build column), order (triangles in leaf order), wide (the 8-wide form), total; and the
 // ratio of binned SAH's builder + collapse to each builder's, the figure issue 3's targets name.
 #include <algorithm>
 #include <chrono>
@@ -81,13 +81,13 @@ Stages run(std::span<const Triangle<float>> tris, const BuildRecipe<float>& reci
         case BuilderKind::binned_sah: bvh = BinnedSahBuilder<float>::build(boxes, recipe.binned_sah, pool); break;
         case BuilderKind::sweep_sah: bvh = SweepSahBuilder<float>::build(boxes, recipe.sweep_sah, pool); break;
         case BuilderKind::lbvh: bvh = LbvhBuilder<float>::build_collapsed(boxes, recipe.lbvh, recipe.collapse, pool); break;
-        case BuilderKind::ploc: bvh = PlocBuilder<float>::build(boxes, recipe.ploc, pool); break;
+        case BuilderKind::ploc: bvh = PlocBuilder<float>::build_collapsed(boxes, recipe.ploc, recipe.collapse, pool); break;
         case BuilderKind::hlbvh: bvh = HlbvhBuilder<float>::build(boxes, recipe.hlbvh, pool); break;
         case BuilderKind::spatial_split: std::exit(2);
     }
     s.build = ms_since(t0);
     t0 = Clock::now();
-    if (detail::needs_collapse(recipe.builder) && recipe.builder != BuilderKind::lbvh) bvh = collapse_leaves(bvh, recipe.collapse, pool);
+    if (detail::needs_collapse(recipe.builder) && recipe.builder == BuilderKind::hlbvh) bvh = collapse_leaves(bvh, recipe.collapse, pool);
     s.collapse = ms_since(t0);
     t0 = Clock::now();
     MeshBvh<float> mesh;

@@ -27,6 +27,20 @@ inline Triangle<float> tri_at(Vec3<float> c, float size) {
     return {c, c + Vec3<float>{size, 0, 0}, c + Vec3<float>{0, size, size * 0.5f}};
 }
 
+// Leaf collapse settings for the builders that collapse as they build (their bytes must equal
+// collapse_leaves over their uncollapsed tree): every leaf limit, limits that collapse the tree's top (above
+// the parallel subtrees), and costs that collapse everything or nothing.
+inline std::vector<CollapseConfig> collapse_configs() {
+    std::vector<CollapseConfig> configs;
+    for (std::size_t leaf : {std::size_t{1}, std::size_t{2}, std::size_t{4}, std::size_t{8}, std::size_t{100000}})
+        configs.push_back({leaf, {}});
+    configs.push_back({8, {0.0f, 1.0f}});        // free traversal: nothing collapses
+    configs.push_back({16, {1.0f, 0.0f}});       // free intersection: everything up to the limit does
+    configs.push_back({1 << 20, {1.0f, 0.0f}});  // ... the whole tree, into one leaf
+    configs.push_back({6, {1.2f, 0.3f}});
+    return configs;
+}
+
 // Named degenerate and ordinary triangle sets.
 inline std::vector<std::pair<std::string, std::vector<Triangle<float>>>> degenerate_sets() {
     std::vector<std::pair<std::string, std::vector<Triangle<float>>>> sets;

@@ -263,8 +263,7 @@ TEST(Lbvh, TraversalAgreesWithTheOracle) {
 // ------------------------------------------------------------------------ collapse while building
 
 // build_collapsed makes collapse_leaves' decisions as it builds: the bytes must be that pass's over the
-// uncollapsed tree, for every leaf limit and cost ratio, including limits that collapse the tree's top
-// (above the parallel subtrees) and costs that collapse everything or nothing.
+// uncollapsed tree, for every leaf limit and cost ratio of collapse_configs (builder_suite.hpp).
 TEST(Lbvh, CollapsingWhileBuildingGivesTheCollapsePassBytes) {
     ThreadPool two(2), three(3);
     std::vector<std::pair<std::string, std::vector<Aabb<float>>>> inputs;
@@ -273,13 +272,7 @@ TEST(Lbvh, CollapsingWhileBuildingGivesTheCollapsePassBytes) {
     inputs.push_back({"soup 70000", boxes_of(make_soup(70000, 17))});
     inputs.push_back({"sphere", boxes_of(make_sphere(6).triangles())});
     inputs.push_back({"chain of codes", chain_of_codes(300)});
-    std::vector<CollapseConfig> configs;
-    for (std::size_t leaf : {std::size_t{1}, std::size_t{2}, std::size_t{4}, std::size_t{8}, std::size_t{100000}})
-        configs.push_back({leaf, {}});
-    configs.push_back({8, {0.0f, 1.0f}});     // free traversal: nothing collapses
-    configs.push_back({16, {1.0f, 0.0f}});    // free intersection: everything up to the limit does
-    configs.push_back({1 << 20, {1.0f, 0.0f}});  // ... the whole tree, into one leaf
-    configs.push_back({6, {1.2f, 0.3f}});
+    const std::vector<CollapseConfig> configs = collapse_configs();
     for (const auto& [name, boxes] : inputs) {
         SCOPED_TRACE(name);
         for (MortonBits bits : {MortonBits::b30, MortonBits::b63}) {

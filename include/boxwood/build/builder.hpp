@@ -149,8 +149,9 @@ template <class T>
 [[nodiscard]] BinaryBvh<T> build_bvh(std::span<const Aabb<T>> boxes, const BuildRecipe<T>& recipe,
                                      ThreadPool* pool = nullptr) {
     BinaryBvh<T> bvh;
-    // The treelet optimizer takes one-primitive leaves; otherwise LBVH collapses as it builds.
-    const bool collapsed = recipe.builder == BuilderKind::lbvh && recipe.optimizer != OptimizerKind::treelet;
+    // The treelet optimizer takes one-primitive leaves; otherwise LBVH and PLOC collapse as they build.
+    const bool collapsed = (recipe.builder == BuilderKind::lbvh || recipe.builder == BuilderKind::ploc) &&
+                           recipe.optimizer != OptimizerKind::treelet;
     switch (recipe.builder) {
         case BuilderKind::binned_sah: bvh = BinnedSahBuilder<T>::build(boxes, recipe.binned_sah, pool); break;
         case BuilderKind::sweep_sah: bvh = SweepSahBuilder<T>::build(boxes, recipe.sweep_sah, pool); break;
@@ -158,7 +159,10 @@ template <class T>
             bvh = collapsed ? LbvhBuilder<T>::build_collapsed(boxes, recipe.lbvh, recipe.collapse, pool)
                             : LbvhBuilder<T>::build(boxes, recipe.lbvh, pool);
             break;
-        case BuilderKind::ploc: bvh = PlocBuilder<T>::build(boxes, recipe.ploc, pool); break;
+        case BuilderKind::ploc:
+            bvh = collapsed ? PlocBuilder<T>::build_collapsed(boxes, recipe.ploc, recipe.collapse, pool)
+                            : PlocBuilder<T>::build(boxes, recipe.ploc, pool);
+            break;
         case BuilderKind::hlbvh: bvh = HlbvhBuilder<T>::build(boxes, recipe.hlbvh, pool); break;
         case BuilderKind::spatial_split:
             throw std::invalid_argument("builder spatial_split needs triangles: use build_mesh_bvh");

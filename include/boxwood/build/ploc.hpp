@@ -10,15 +10,15 @@
 //
 // Ties in distance go to the lower index, which orders all candidate pairs totally: the cheapest pair
 // overall is then mutual, so every iteration merges at least once, and the tree is the same on any number
-// of threads. The result is relaid out as BinnedSahBuilder leaves it (siblings adjacent, depth first:
-// the children of the inner node ranked r sit at 2r + 1 and 2r + 2).
+// of threads. The result is written in the tree contract's layout (siblings adjacent, depth first, as
+// BinnedSahBuilder leaves it).
 //
 // Depth: agglomerative trees over degenerate inputs can be deeper than max_tree_depth. A node is kept only
 // if its children can still be finished within the limit (depth + ceil(log2 primitives) <= max_tree_depth);
 // otherwise its subtree is rebuilt by splitting its primitives, in Morton order, at the middle, which halves
 // them and so always fits. Only subtrees near the limit are affected.
 //
-// Leaves hold one primitive each; collapsing them into SAH-sized leaves is the optimiser's job.
+// build leaves one primitive per leaf; build_collapsed gives the leaves the SAH leaf collapse chooses.
 #include <algorithm>
 #include <bit>
 #include <cstddef>
@@ -30,6 +30,7 @@
 #include <stdexcept>
 #include <vector>
 
+#include "boxwood/build/collapse.hpp"
 #include "boxwood/build/config.hpp"
 #include "boxwood/build/morton.hpp"
 #include "boxwood/build/node_storage.hpp"
@@ -55,13 +56,26 @@ public:
     // result's prim_ids are indices into boxes; every leaf holds one primitive.
     [[nodiscard]] static BinaryBvh<T> build(std::span<const Aabb<T>> boxes, const Config& config,
                                             ThreadPool* pool = nullptr) {
+        return build_collapsed(boxes, config, CollapseConfig{.max_leaf_size = 1}, pool);
+    }
+
+    // The same tree with the SAH leaf collapse applied: the bytes of collapse_leaves(build(boxes, config,
+    // pool), collapse). The clustering, which makes every node after its children, makes the collapse's
+    // decisions as it merges, so the tree is written once, already collapsed.
+    [[nodiscard]] static BinaryBvh<T> build_collapsed(std::span<const Aabb<T>> boxes, const Config& config,
+                                                      const CollapseConfig& collapse, ThreadPool* pool = nullptr) {
         if (config.search_radius < 1 || config.search_radius > max_search_radius)
             throw std::invalid_argument("search_radius must be in [1, 256]");
         if (config.bits != MortonBits::b30 && config.bits != MortonBits::b63)
             throw std::invalid_argument("bits must be MortonBits::b30 or MortonBits::b63");
         if (boxes.size() >= (std::size_t{1} << 31)) throw std::invalid_argument("too many primitives");
-        PlocBuilder builder(boxes, config, pool);
-        return builder.run();
+        detail::check_collapse_config(collapse);
+        PlocBuilder builder(boxes, config, collapse, pool);
+        BinaryBvh<T> bvh = builder.run();
+        // Only a tree deeper than the limit (degenerate input) is reshaped while it is written; its
+        // collapse then runs as the separate pass, over the reshaped tree.
+        if (builder.guarded_ && collapse.max_leaf_size > 1) bvh = collapse_leaves(bvh, collapse, pool);
+        return bvh;
     }
 
 private:
@@ -80,8 +94,21 @@ private:
         }
     };
 
-    PlocBuilder(std::span<const Aabb<T>> boxes, const Config& config, ThreadPool* pool)
-        : boxes_(boxes), config_(config), pool_(pool), n_(boxes.size()) {}
+    // The clustering's tree, one record per node so that the relayout's walk misses the cache once per node.
+    struct Node {
+        Aabb<T> box;
+        std::uint32_t child[2];  // merged nodes only
+        std::uint32_t size;      // primitives below
+        std::uint32_t out_nodes; // output nodes of its subtree after the collapse (1 for a merge: collapsed)
+    };
+    // What a merge needs of a cluster, kept in cluster order beside its box.
+    struct Stats {
+        double cost;             // SAH cost after collapsing below, unnormalised (as collapse_leaves)
+        std::uint32_t size, out_nodes, height;  // height: levels below it (a primitive: 0)
+    };
+    PlocBuilder(std::span<const Aabb<T>> boxes, const Config& config, const CollapseConfig& collapse, ThreadPool* pool)
+        : boxes_(boxes), config_(config), pool_(pool), n_(boxes.size()), ct_(double(collapse.sah.traversal_cost)),
+          ci_(double(collapse.sah.intersection_cost)), max_leaf_(std::uint32_t(collapse.max_leaf_size)) {}
 
     BinaryBvh<T> run() {
         BinaryBvh<T> bvh;
@@ -114,16 +141,16 @@ private:
         Boxes cur(n_), next(n_);
         auto ids = std::make_unique_for_overwrite<std::uint32_t[]>(n_);
         auto next_ids = std::make_unique_for_overwrite<std::uint32_t[]>(n_);
-        auto sizes = std::make_unique_for_overwrite<std::uint32_t[]>(n_);  // primitives per cluster
-        auto next_sizes = std::make_unique_for_overwrite<std::uint32_t[]>(n_);
+        auto stats = std::make_unique_for_overwrite<Stats[]>(n_);  // per cluster, in cluster order
+        auto next_stats = std::make_unique_for_overwrite<Stats[]>(n_);
         const auto nn = std::make_unique_for_overwrite<std::uint32_t[]>(n_);
         parallel_for(pool_, 0, n_, grain, [&](std::size_t b, std::size_t e) {
             for (std::size_t i = b; i < e; ++i) {
                 const Aabb<T>& box = boxes_[morton_ids_[i]];
-                nodes_[i] = {box, {0, 0}, 1};
+                nodes_[i] = {box, {0, 0}, 1, 1};
                 cur.set(i, box);
                 ids[i] = static_cast<std::uint32_t>(i);
-                sizes[i] = 1;
+                stats[i] = {ci_ * double(box.half_area()), 1, 1, 0};
             }
         });
         // Per chunk: merges made (first) and clusters kept (second), then their exclusive prefix sums.
@@ -160,24 +187,40 @@ private:
                     if (!mutual) {
                         next.set(k, cur.get(i));
                         next_ids[k] = ids[i];
-                        next_sizes[k++] = sizes[i];
+                        next_stats[k++] = stats[i];
                         continue;
                     }
                     const Aabb<T> box = merge(cur.get(i), cur.get(j));
                     const std::uint32_t node = std::uint32_t(n_) + made + m++;
-                    nodes_[node] = {box, {ids[i], ids[j]}, sizes[i] + sizes[j]};
+                    next_stats[k] = merged(box, stats[i], stats[j]);
+                    nodes_[node] = {box, {ids[i], ids[j]}, next_stats[k].size, next_stats[k].out_nodes};
                     next.set(k, box);
-                    next_ids[k] = node;
-                    next_sizes[k++] = sizes[i] + sizes[j];
+                    next_ids[k++] = node;
                 }
             });
             made += merges;
             count = kept;
             std::swap(cur, next);
             std::swap(ids, next_ids);
-            std::swap(sizes, next_sizes);
+            std::swap(stats, next_stats);
         }
         root_ = ids[0];
+        // A tree no higher than the limit never meets the depth guard: at depth d, a child's subtree is at
+        // most max_tree_depth - d - 1 high, so it holds at most 2^that primitives.
+        guarded_ = stats[0].height > max_tree_depth;
+    }
+
+    // The cluster that merges a (left) and b into `box`, with the SAH leaf collapse's decision for it: the
+    // arithmetic of collapse_leaves (collapse.hpp), so that the bytes are that pass's.
+    [[nodiscard]] Stats merged(const Aabb<T>& box, const Stats& a, const Stats& b) const {
+        Stats m{0, a.size + b.size, 0, std::max(a.height, b.height) + 1};
+        const double area = double(box.half_area());
+        const double split = ct_ * area + a.cost + b.cost;
+        const double leaf = ci_ * area * double(m.size);
+        const bool collapsed = m.size <= max_leaf_ && leaf <= split;
+        m.cost = collapsed ? leaf : split;
+        m.out_nodes = collapsed ? 1 : 1 + a.out_nodes + b.out_nodes;
+        return m;
     }
 
     static constexpr std::size_t nearest_grain = 1024;
@@ -221,31 +264,36 @@ private:
             return std::bit_cast<std::uint64_t>(area) & 0xFFFFFFFF00000000ull;
     }
 
-    // A subtree to write at nodes[pos]: `rank` is the place of its root among inner nodes in depth-first
-    // order, `first` the slot of its first primitive.
+    // A subtree to write: its clustering node, its output slot, where its children's pair goes (its other
+    // nodes follow the pair, the left child's first), the slot of its first primitive, its depth.
     struct Sub {
-        std::uint32_t node, pos, rank, first, depth;
+        std::uint32_t node, slot, pair, first, depth;
     };
 
+    // Output nodes of v's subtree and whether v becomes a leaf: the collapse's, or none when guarded (the
+    // tree is then written whole, 2 size - 1 nodes per subtree, and collapsed afterwards).
+    [[nodiscard]] std::uint32_t out_nodes(std::uint32_t v) const { return guarded_ ? 2 * nodes_[v].size - 1 : nodes_[v].out_nodes; }
+    [[nodiscard]] bool collapsed(std::uint32_t v) const { return !guarded_ && v >= n_ && nodes_[v].out_nodes == 1; }
+
     void emit_all(BinaryBvh<T>& bvh) {
-        allocate_nodes(bvh.nodes, 2 * n_ - 1);
+        allocate_nodes(bvh.nodes, out_nodes(root_));
         out_ = bvh.nodes.data();
         prim_ids_ = bvh.prim_ids.data();
         // The top of the tree is written here; the subtrees below it in parallel.
         const std::size_t threads = pool_ ? pool_->size() : 1;
         const std::size_t grain = threads > 1 ? std::max<std::size_t>(n_ / (threads * 8), 4096) : n_;
-        std::vector<Sub> frontier, stack{{root_, 0, 0, 0, 0}};
+        std::vector<Sub> frontier, stack{{root_, 0, 1, 0, 0}};
         while (!stack.empty()) {
             const Sub s = stack.back();
             stack.pop_back();
             Sub c[2];
-            if (nodes_[s.node].size <= grain || !children(s, c)) {
+            if (nodes_[s.node].size <= grain || collapsed(s.node) || !children(s, c)) {
                 frontier.push_back(s);
                 continue;
             }
-            out_[s.pos].set_bounds(nodes_[s.node].box);
-            out_[s.pos].index = c[0].pos;
-            out_[s.pos].prim_count = 0;
+            out_[s.slot].set_bounds(nodes_[s.node].box);
+            out_[s.slot].index = s.pair;
+            out_[s.slot].prim_count = 0;
             stack.push_back(c[1]);
             stack.push_back(c[0]);
         }
@@ -260,19 +308,18 @@ private:
         const std::uint32_t l = nodes_[s.node].child[0], r = nodes_[s.node].child[1];
         const std::uint32_t nl = nodes_[l].size, nr = nodes_[r].size;
         if (s.depth + 1 + std::bit_width(std::max(nl, nr) - 1) > max_tree_depth) return false;
-        const std::uint32_t first = 2 * s.rank + 1;
-        c[0] = {l, first, s.rank + 1, s.first, s.depth + 1};
-        c[1] = {r, first + 1, s.rank + nl, s.first + nl, s.depth + 1};
+        c[0] = {l, s.pair, s.pair + 2, s.first, s.depth + 1};
+        c[1] = {r, s.pair + 1, s.pair + 1 + out_nodes(l), s.first + nl, s.depth + 1};
         return true;
     }
 
     void emit(const Sub& s, std::vector<std::uint32_t>& scratch) const {
-        BinaryNode<T>& node = out_[s.pos];
-        if (s.node < n_) {
-            node.set_bounds(nodes_[s.node].box);
+        BinaryNode<T>& node = out_[s.slot];
+        node.set_bounds(nodes_[s.node].box);
+        if (s.node < n_ || collapsed(s.node)) {
             node.index = s.first;
-            node.prim_count = 1;
-            prim_ids_[s.first] = morton_ids_[s.node];
+            node.prim_count = nodes_[s.node].size;
+            gather(s.node, prim_ids_ + s.first);
             return;
         }
         Sub c[2];
@@ -280,11 +327,33 @@ private:
             rebuild(s, scratch);
             return;
         }
-        node.set_bounds(nodes_[s.node].box);
-        node.index = c[0].pos;
+        node.index = s.pair;
         node.prim_count = 0;
         emit(c[0], scratch);
         emit(c[1], scratch);
+    }
+
+    // The primitives below v, left to right (a collapsed subtree holds at most max_leaf_size of them, and
+    // this walk's stack at most that many entries).
+    void gather(std::uint32_t v, std::uint32_t* out) const {
+        if (v < n_) {
+            *out = morton_ids_[v];
+            return;
+        }
+        std::uint32_t small[64];
+        std::vector<std::uint32_t> large(nodes_[v].size > 64 ? nodes_[v].size : 0);
+        std::uint32_t* stack = nodes_[v].size > 64 ? large.data() : small;
+        std::size_t size = 0;
+        stack[size++] = v;
+        while (size != 0) {
+            const std::uint32_t u = stack[--size];
+            if (u < n_) {
+                *out++ = morton_ids_[u];
+                continue;
+            }
+            stack[size++] = nodes_[u].child[1];
+            stack[size++] = nodes_[u].child[0];
+        }
     }
 
     // The depth guard's rebuild: s's primitives in Morton order, split at the middle all the way down.
@@ -302,13 +371,14 @@ private:
             }
         }
         std::sort(leaves.begin(), leaves.end());  // leaf ids are Morton ranks
-        balanced(leaves.data(), 0, std::uint32_t(leaves.size() - 1), s.pos, s.rank, s.first);
+        balanced(leaves.data(), 0, std::uint32_t(leaves.size() - 1), s.slot, s.pair, s.first);
     }
 
-    // Writes the balanced tree over leaves[a..b] at nodes[pos] and returns its box.
-    Aabb<T> balanced(const std::uint32_t* leaves, std::uint32_t a, std::uint32_t b, std::uint32_t pos,
-                     std::uint32_t rank, std::uint32_t first) const {
-        BinaryNode<T>& node = out_[pos];
+    // Writes the balanced tree over leaves[a..b] at nodes[slot], its children's pair at `pair`, and returns
+    // its box.
+    Aabb<T> balanced(const std::uint32_t* leaves, std::uint32_t a, std::uint32_t b, std::uint32_t slot,
+                     std::uint32_t pair, std::uint32_t first) const {
+        BinaryNode<T>& node = out_[slot];
         if (a == b) {
             const Aabb<T>& box = nodes_[leaves[a]].box;
             node.set_bounds(box);
@@ -317,11 +387,11 @@ private:
             prim_ids_[first] = morton_ids_[leaves[a]];
             return box;
         }
-        const std::uint32_t mid = a + (b - a) / 2, nl = mid - a + 1, child = 2 * rank + 1;
-        const Aabb<T> box = merge(balanced(leaves, a, mid, child, rank + 1, first),
-                                  balanced(leaves, mid + 1, b, child + 1, rank + nl, first + nl));
+        const std::uint32_t mid = a + (b - a) / 2, nl = mid - a + 1;
+        const Aabb<T> box = merge(balanced(leaves, a, mid, pair, pair + 2, first),
+                                  balanced(leaves, mid + 1, b, pair + 1, pair + 2 * nl, first + nl));
         node.set_bounds(box);
-        node.index = child;
+        node.index = pair;
         node.prim_count = 0;
         return box;
     }
@@ -330,15 +400,12 @@ private:
     Config config_;
     ThreadPool* pool_;
     std::size_t n_;
-    // The clustering's tree, one record per node so that the relayout's walk misses the cache once per node.
-    struct Node {
-        Aabb<T> box;
-        std::uint32_t child[2];  // merged nodes only
-        std::uint32_t size;      // primitives below
-    };
     std::unique_ptr<Node[]> nodes_;
     std::unique_ptr<std::uint32_t[]> morton_ids_;  // primitive id of Morton rank k
     std::uint32_t root_ = 0;
+    double ct_, ci_;
+    std::uint32_t max_leaf_;
+    bool guarded_ = false;  // the tree is deeper than max_tree_depth: the depth guard reshapes some subtrees
     BinaryNode<T>* out_ = nullptr;
     std::uint32_t* prim_ids_ = nullptr;
 };
