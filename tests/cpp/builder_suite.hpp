@@ -27,20 +27,6 @@ inline Triangle<float> tri_at(Vec3<float> c, float size) {
     return {c, c + Vec3<float>{size, 0, 0}, c + Vec3<float>{0, size, size * 0.5f}};
 }
 
-// Leaf collapse settings for the builders that collapse as they build (their bytes must equal
-// collapse_leaves over their uncollapsed tree): every leaf limit, limits that collapse the tree's top (above
-// the parallel subtrees), and costs that collapse everything or nothing.
-inline std::vector<CollapseConfig> collapse_configs() {
-    std::vector<CollapseConfig> configs;
-    for (std::size_t leaf : {std::size_t{1}, std::size_t{2}, std::size_t{4}, std::size_t{8}, std::size_t{100000}})
-        configs.push_back({leaf, {}});
-    configs.push_back({8, {0.0f, 1.0f}});        // free traversal: nothing collapses
-    configs.push_back({16, {1.0f, 0.0f}});       // free intersection: everything up to the limit does
-    configs.push_back({1 << 20, {1.0f, 0.0f}});  // ... the whole tree, into one leaf
-    configs.push_back({6, {1.2f, 0.3f}});
-    return configs;
-}
-
 // Named degenerate and ordinary triangle sets.
 inline std::vector<std::pair<std::string, std::vector<Triangle<float>>>> degenerate_sets() {
     std::vector<std::pair<std::string, std::vector<Triangle<float>>>> sets;
@@ -91,6 +77,48 @@ inline std::vector<std::pair<std::string, std::vector<Triangle<float>>>> degener
     sets.push_back({"sphere", make_sphere(5).triangles()});
     for (std::size_t n : {5u, 17u, 100u, 1000u, 20000u}) sets.push_back({"soup", make_soup(n, std::uint32_t(n))});
     return sets;
+}
+
+// Box sets for expect_collapse_while_building: the degenerate sets, one box, and two sets big enough for
+// parallel subtrees.
+inline std::vector<std::pair<std::string, std::vector<Aabb<float>>>> collapse_inputs() {
+    std::vector<std::pair<std::string, std::vector<Aabb<float>>>> inputs;
+    for (const auto& [name, tris] : degenerate_sets()) inputs.push_back({name, boxes_of(tris)});
+    inputs.push_back({"one", boxes_of<float>({tri_at({1, 2, 3}, 1)})});
+    inputs.push_back({"soup 70000", boxes_of(make_soup(70000, 17))});
+    inputs.push_back({"sphere", boxes_of(make_sphere(6).triangles())});
+    return inputs;
+}
+
+// Builders that collapse as they build (LBVH, PLOC): Builder::build_collapsed(boxes, config, c, pool) must give
+// the bytes of collapse_leaves over Builder::build(boxes, config), with and without a pool, for every leaf
+// limit, for limits that collapse the tree's top (above the parallel subtrees), and for costs that collapse
+// everything or nothing; and the result must be a valid tree of leaves within the limit.
+template <class Builder>
+void expect_collapse_while_building(const std::vector<Aabb<float>>& boxes, const typename Builder::Config& config) {
+    std::vector<CollapseConfig> configs;
+    for (std::size_t leaf : {std::size_t{1}, std::size_t{2}, std::size_t{4}, std::size_t{8}, std::size_t{100000}})
+        configs.push_back({leaf, {}});
+    configs.push_back({8, {0.0f, 1.0f}});        // free traversal: nothing collapses
+    configs.push_back({16, {1.0f, 0.0f}});       // free intersection: everything up to the limit does
+    configs.push_back({1 << 20, {1.0f, 0.0f}});  // ... the whole tree, into one leaf
+    configs.push_back({6, {1.2f, 0.3f}});
+    ThreadPool two(2), three(3);
+    const BinaryBvh<float> tree = Builder::build(boxes, config);
+    for (const CollapseConfig& c : configs) {
+        SCOPED_TRACE(testing::Message() << "max_leaf_size " << c.max_leaf_size << ", ct " << c.sah.traversal_cost
+                                        << ", ci " << c.sah.intersection_cost);
+        const BinaryBvh<float> want = collapse_leaves(tree, c);
+        for (ThreadPool* pool : {static_cast<ThreadPool*>(nullptr), &two, &three}) {
+            const BinaryBvh<float> got = Builder::build_collapsed(boxes, config, c, pool);
+            ASSERT_TRUE(same_tree(got, want)) << (pool ? pool->size() : 0) << " threads";
+        }
+        EXPECT_EQ(check_tree<float>(want, boxes, {c.max_leaf_size, true}), "");
+    }
+    EXPECT_THROW((void)Builder::build_collapsed(boxes, config, {0, {}}), std::invalid_argument);
+    EXPECT_THROW((void)Builder::build_collapsed(boxes, config, {4, {-1.0f, 1.0f}}), std::invalid_argument);
+    EXPECT_THROW((void)Builder::build_collapsed(boxes, config, {4, {1.0f, -1.0f}}), std::invalid_argument);
+    EXPECT_TRUE(Builder::build_collapsed({}, config, {}).empty());
 }
 
 // A mesh built with Builder, triangles in leaf order exactly as build_mesh_bvh stores them.

@@ -263,35 +263,14 @@ TEST(Lbvh, TraversalAgreesWithTheOracle) {
 // ------------------------------------------------------------------------ collapse while building
 
 // build_collapsed makes collapse_leaves' decisions as it builds: the bytes must be that pass's over the
-// uncollapsed tree, for every leaf limit and cost ratio of collapse_configs (builder_suite.hpp).
+// uncollapsed tree (expect_collapse_while_building, builder_suite.hpp).
 TEST(Lbvh, CollapsingWhileBuildingGivesTheCollapsePassBytes) {
-    ThreadPool two(2), three(3);
-    std::vector<std::pair<std::string, std::vector<Aabb<float>>>> inputs;
-    for (const auto& [name, tris] : degenerate_sets()) inputs.push_back({name, boxes_of(tris)});
-    inputs.push_back({"one", boxes_of<float>({tri_at({1, 2, 3}, 1)})});
-    inputs.push_back({"soup 70000", boxes_of(make_soup(70000, 17))});
-    inputs.push_back({"sphere", boxes_of(make_sphere(6).triangles())});
+    auto inputs = collapse_inputs();
     inputs.push_back({"chain of codes", chain_of_codes(300)});
-    const std::vector<CollapseConfig> configs = collapse_configs();
     for (const auto& [name, boxes] : inputs) {
         SCOPED_TRACE(name);
-        for (MortonBits bits : {MortonBits::b30, MortonBits::b63}) {
-            const BinaryBvh<float> tree = Builder::build(boxes, with_bits(bits));
-            for (const CollapseConfig& c : configs) {
-                SCOPED_TRACE(testing::Message() << "max_leaf_size " << c.max_leaf_size << ", ct "
-                                                << c.sah.traversal_cost << ", ci " << c.sah.intersection_cost);
-                const BinaryBvh<float> want = collapse_leaves(tree, c);
-                for (ThreadPool* pool : {static_cast<ThreadPool*>(nullptr), &two, &three}) {
-                    const BinaryBvh<float> got = Builder::build_collapsed(boxes, with_bits(bits), c, pool);
-                    ASSERT_TRUE(same_tree(got, want)) << (pool ? pool->size() : 0) << " threads";
-                }
-                EXPECT_EQ(check_tree<float>(want, boxes, {c.max_leaf_size, true}), "");
-            }
-        }
+        for (MortonBits bits : {MortonBits::b30, MortonBits::b63}) expect_collapse_while_building<Builder>(boxes, with_bits(bits));
     }
-    EXPECT_THROW((void)Builder::build_collapsed(inputs[0].second, Config{}, {0, {}}), std::invalid_argument);
-    EXPECT_THROW((void)Builder::build_collapsed(inputs[0].second, Config{}, {4, {-1.0f, 1.0f}}), std::invalid_argument);
-    EXPECT_TRUE(Builder::build_collapsed({}, Config{}, {}).empty());
 }
 
 // -------------------------------------------------------------------------------------- quality

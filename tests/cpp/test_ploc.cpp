@@ -151,36 +151,17 @@ TEST(Ploc, DepthGuardKeepsDeepClusteringsWithinTheLimit) {
 // ------------------------------------------------------------------------ collapse while building
 
 // build_collapsed decides the SAH leaf collapse as it merges: the bytes must be collapse_leaves over the
-// uncollapsed tree, including trees that meet the depth guard (collapsed by the separate pass then) and a
-// caterpillar exactly at the limit (which must not).
+// uncollapsed tree (expect_collapse_while_building), including trees that meet the depth guard (collapsed
+// by the separate pass then) and a caterpillar exactly at the limit (which must not).
 TEST(Ploc, CollapsingWhileBuildingGivesTheCollapsePassBytes) {
-    ThreadPool two(2), three(3);
-    std::vector<std::pair<std::string, std::vector<Aabb<float>>>> inputs;
-    for (const auto& [name, tris] : degenerate_sets()) inputs.push_back({name, boxes_of(tris)});
-    inputs.push_back({"one", boxes_of<float>({tri_at({1, 2, 3}, 1)})});
-    inputs.push_back({"soup 70000", boxes_of(make_soup(70000, 17))});
-    inputs.push_back({"sphere", boxes_of(make_sphere(6).triangles())});
+    auto inputs = collapse_inputs();
     inputs.push_back({"line 65 (at the depth limit)", points_on_a_line<float>(65)});
     inputs.push_back({"line 90 (guarded)", points_on_a_line<float>(90)});
     for (const auto& [name, boxes] : inputs) {
         SCOPED_TRACE(name);
-        for (const Config& config : {with_radius(16), with_radius(3, MortonBits::b63)}) {
-            const BinaryBvh<float> tree = Builder::build(boxes, config);
-            for (const CollapseConfig& c : collapse_configs()) {
-                SCOPED_TRACE(testing::Message() << "max_leaf_size " << c.max_leaf_size << ", ct "
-                                                << c.sah.traversal_cost << ", ci " << c.sah.intersection_cost);
-                const BinaryBvh<float> want = collapse_leaves(tree, c);
-                for (ThreadPool* pool : {static_cast<ThreadPool*>(nullptr), &two, &three}) {
-                    const BinaryBvh<float> got = Builder::build_collapsed(boxes, config, c, pool);
-                    ASSERT_TRUE(same_tree(got, want)) << (pool ? pool->size() : 0) << " threads";
-                }
-                EXPECT_EQ(check_tree<float>(want, boxes, {c.max_leaf_size, true}), "");
-            }
-        }
+        for (const Config& config : {with_radius(16), with_radius(3, MortonBits::b63)})
+            expect_collapse_while_building<Builder>(boxes, config);
     }
-    EXPECT_THROW((void)Builder::build_collapsed(inputs[0].second, Config{}, {0, {}}), std::invalid_argument);
-    EXPECT_THROW((void)Builder::build_collapsed(inputs[0].second, Config{}, {4, {1.0f, -1.0f}}), std::invalid_argument);
-    EXPECT_TRUE(Builder::build_collapsed({}, Config{}, {}).empty());
 }
 
 // ---------------------------------------------------------------------------------- determinism

@@ -35,6 +35,22 @@ struct CollapseConfig {
 // has its subtree root's box. Threads: the pool's, or the caller's alone when pool is null; the result's
 // bytes do not depend on which.
 namespace detail {
+// The collapse's decision at one node, given its box's half area, its primitives and its children's costs
+// (after collapsing below): whether it becomes a leaf, and its cost. Unnormalised and in double, so that the
+// comparison is not decided by float rounding; the builders that collapse as they build call this too, which
+// is what makes their bytes this pass's.
+struct CollapseChoice {
+    double cost;
+    bool leaf;
+};
+[[nodiscard]] inline CollapseChoice collapse_choice(double ct, double ci, std::size_t max_leaf, double area,
+                                                    std::size_t prims, double left_cost, double right_cost) {
+    const double split = ct * area + left_cost + right_cost;
+    const double leaf = ci * area * double(prims);
+    if (prims <= max_leaf && leaf <= split) return {leaf, true};
+    return {split, false};
+}
+
 inline void check_collapse_config(const CollapseConfig& config) {
     if (config.max_leaf_size < 1 || config.max_leaf_size > std::size_t{0xFFFFFFFFu})
         throw std::invalid_argument("max_leaf_size must be in [1, 2^32)");
@@ -75,16 +91,11 @@ template <class T>
         }
         const std::uint32_t l = n.index, r = n.index + 1;
         prims[i] = prims[l] + prims[r];
-        const double split = double(ct) * area + cost[l] + cost[r];
-        const double leaf = double(ci) * area * double(prims[i]);
-        if (prims[i] <= config.max_leaf_size && leaf <= split) {
-            collapsed[i] = 1;
-            cost[i] = leaf;
-            out_nodes[i] = 1;
-        } else {
-            cost[i] = split;
-            out_nodes[i] = 1 + out_nodes[l] + out_nodes[r];
-        }
+        const detail::CollapseChoice choice =
+            detail::collapse_choice(ct, ci, config.max_leaf_size, area, prims[i], cost[l], cost[r]);
+        collapsed[i] = choice.leaf;
+        cost[i] = choice.cost;
+        out_nodes[i] = choice.leaf ? 1 : 1 + out_nodes[l] + out_nodes[r];
     }, pool);
 
     struct Tree {

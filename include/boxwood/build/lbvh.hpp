@@ -128,10 +128,9 @@ private:
             c[1] = {gamma + 1, s.b, s.depth + 1};
         }
 
-        // SAH leaf collapse during the build: a subtree of at most max_leaf primitives becomes one leaf
-        // where ci * N * A is no dearer than its split cost (ct * A + its children's costs), the decision
-        // and the double arithmetic of collapse_leaves (collapse.hpp), so the bytes are that pass's. Its
-        // primitives are already contiguous in sorted order, so a collapsed leaf just indexes them.
+        // SAH leaf collapse during the build: detail::collapse_choice (collapse.hpp), the decision of
+        // collapse_leaves, so the bytes are that pass's. A subtree's primitives are already contiguous in
+        // sorted order, so a collapsed leaf just indexes them.
         double ct = 1, ci = 1;
         std::uint32_t max_leaf = 1;
 
@@ -159,21 +158,18 @@ private:
             const Aabb<T> box{min(l.box.lo, r.box.lo), max(l.box.hi, r.box.hi)};
             node.lo = box.lo;
             node.hi = box.hi;
-            const double area = double(box.half_area());
-            const double split = ct * area + l.cost + r.cost;
             const std::uint32_t count = s.b - s.a + 1;
-            if (count <= max_leaf) {
-                const double leaf = ci * area * double(count);
-                if (leaf <= split) {
-                    end = pair;  // drop the subtree just written
-                    node.index = s.a;
-                    node.prim_count = count;
-                    return {box, leaf};
-                }
+            const detail::CollapseChoice choice =
+                detail::collapse_choice(ct, ci, max_leaf, double(box.half_area()), count, l.cost, r.cost);
+            if (choice.leaf) {
+                end = pair;  // drop the subtree just written
+                node.index = s.a;
+                node.prim_count = count;
+            } else {
+                node.index = pair;
+                node.prim_count = 0;
             }
-            node.index = pair;
-            node.prim_count = 0;
-            return {box, split};
+            return {box, choice.cost};
         }
     };
 
@@ -252,11 +248,10 @@ private:
             const auto [lbox, lcost] = part_of(node.child[0]);
             const auto [rbox, rcost] = part_of(node.child[1]);
             node.box = {min(lbox.lo, rbox.lo), max(lbox.hi, rbox.hi)};
-            const double area = double(node.box.half_area());
-            node.cost = tree.ct * area + lcost + rcost;
-            const std::uint32_t count = node.s.b - node.s.a + 1;
-            node.leaf = count <= tree.max_leaf && tree.ci * area * double(count) <= node.cost;
-            if (node.leaf) node.cost = tree.ci * area * double(count);
+            const detail::CollapseChoice choice = detail::collapse_choice(
+                tree.ct, tree.ci, tree.max_leaf, double(node.box.half_area()), node.s.b - node.s.a + 1, lcost, rcost);
+            node.cost = choice.cost;
+            node.leaf = choice.leaf;
             node.out_nodes = node.leaf ? 1 : 1 + out_nodes(node.child[0]) + out_nodes(node.child[1]);
         }
 

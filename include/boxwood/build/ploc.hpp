@@ -210,17 +210,13 @@ private:
         guarded_ = stats[0].height > max_tree_depth;
     }
 
-    // The cluster that merges a (left) and b into `box`, with the SAH leaf collapse's decision for it: the
-    // arithmetic of collapse_leaves (collapse.hpp), so that the bytes are that pass's.
+    // The cluster that merges a (left) and b into `box`, with the SAH leaf collapse's decision for it
+    // (detail::collapse_choice, that of collapse_leaves, so that the bytes are that pass's).
     [[nodiscard]] Stats merged(const Aabb<T>& box, const Stats& a, const Stats& b) const {
-        Stats m{0, a.size + b.size, 0, std::max(a.height, b.height) + 1};
-        const double area = double(box.half_area());
-        const double split = ct_ * area + a.cost + b.cost;
-        const double leaf = ci_ * area * double(m.size);
-        const bool collapsed = m.size <= max_leaf_ && leaf <= split;
-        m.cost = collapsed ? leaf : split;
-        m.out_nodes = collapsed ? 1 : 1 + a.out_nodes + b.out_nodes;
-        return m;
+        const std::uint32_t size = a.size + b.size;
+        const detail::CollapseChoice choice =
+            detail::collapse_choice(ct_, ci_, max_leaf_, double(box.half_area()), size, a.cost, b.cost);
+        return {choice.cost, size, choice.leaf ? 1 : 1 + a.out_nodes + b.out_nodes, std::max(a.height, b.height) + 1};
     }
 
     static constexpr std::size_t nearest_grain = 1024;

@@ -1,0 +1,100 @@
+"""Diffuse rays on trees from different builders, measured A/B: interleaved rounds, medians, one run.
+
+    .venv/bin/python bench/builder_ab.py [--rounds 15] [--meshes sponza_dabrovic,sponza_crytek,sibenik,conference]
+        [--recipes binned_sah,spatial_split,binned_sah+reinsertion]
+
+Each recipe is BUILDER or BUILDER+OPTIMIZER. For every mesh, every tree traces the protocol's diffuse rays
+(docs/BENCHMARK_PROTOCOL.md: one cosine-weighted bounce per hit of the 1024x1024 camera) on 1 thread and on
+all; the trees take turns within each round, so that the machine's drift falls on all of them alike. Each
+tree's hits are checked against the first recipe's before anything is timed (ties on shared edges allowed:
+the same t). Prints SAH cost and Mrays/s per recipe and each one's ratio to the first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import boxwood
+from boxwood import meshio, workloads
+
+SCENES = Path(os.environ.get("BOXWOOD_SCENES", Path(__file__).resolve().parents[2] / "shared" / "scenes"))
+T_RELATIVE_TOLERANCE = 1e-4
+
+
+def parse_recipe(text: str) -> tuple[str, str | None]:
+    builder, _, optimizer = text.partition("+")
+    return builder, optimizer or None
+
+
+def disagreement(hits, reference) -> int:
+    """Rays whose hit differs from the reference: hit or miss, or t beyond a relative tolerance."""
+    hit, ref_hit = np.asarray(hits.prim_id) >= 0, np.asarray(reference.prim_id) >= 0
+    both = hit & ref_hit
+    t, t_ref = np.asarray(hits.t)[both], np.asarray(reference.t)[both]
+    return int(np.count_nonzero(hit != ref_hit) + np.count_nonzero(np.abs(t - t_ref) > T_RELATIVE_TOLERANCE * np.abs(t_ref)))
+
+
+def measure(vertices: np.ndarray, faces: np.ndarray, recipes: list[str], rounds: int) -> list[dict]:
+    lo, hi = workloads.bounds(vertices)
+    camera = workloads.camera_rays(lo, hi, 1024, 1024)
+    trees = []
+    for text in recipes:
+        builder, optimizer = parse_recipe(text)
+        trees.append(boxwood.BVH(vertices, faces, builder=builder, optimize=optimizer))
+    origins, directions, _ = workloads.diffuse_rays(vertices, faces, *camera, trees[0].intersect(*camera))
+    reference = trees[0].intersect(origins, directions)
+    for text, bvh in zip(recipes, trees):
+        bad = disagreement(bvh.intersect(origins, directions), reference)
+        if bad:
+            raise SystemExit(f"builder_ab: {text}: {bad} diffuse rays differ from {recipes[0]}'s hits")
+    times: dict[tuple[int, int | None], list[float]] = {(k, t): [] for k in range(len(trees)) for t in (1, None)}
+    for _ in range(rounds):
+        for threads in (1, None):
+            for k, bvh in enumerate(trees):
+                start = time.perf_counter()
+                bvh.intersect(origins, directions, threads=threads)
+                times[(k, threads)].append(time.perf_counter() - start)
+    rows = []
+    for k, (text, bvh) in enumerate(zip(recipes, trees)):
+        rows.append({"recipe": text, "sah_cost": bvh.stats()["sah_cost"], "rays": len(origins),
+                     "mrays_1": len(origins) / statistics.median(times[(k, 1)]) / 1e6,
+                     "mrays_all": len(origins) / statistics.median(times[(k, None)]) / 1e6})
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--meshes", default="sponza_dabrovic,sponza_crytek,sibenik,conference")
+    parser.add_argument("--recipes", default="binned_sah,spatial_split,binned_sah+reinsertion")
+    parser.add_argument("--rounds", type=int, default=15)
+    args = parser.parse_args(argv)
+    recipes = args.recipes.split(",")
+    threads = os.cpu_count() or 1
+    print(f"| mesh | diffuse rays | recipe | SAH cost | / {recipes[0]} | 1 thread Mrays/s | ratio | "
+          f"{threads} threads Mrays/s | ratio |")
+    print("|---|--:|---|--:|--:|--:|--:|--:|--:|")
+    for name in args.meshes.split(","):
+        path = SCENES / f"{name}.ply"
+        if not path.exists():
+            print(f"builder_ab: missing {path}", file=sys.stderr)
+            return 1
+        vertices, faces = meshio.load_mesh(path)
+        rows = measure(vertices, faces, recipes, args.rounds)
+        base = rows[0]
+        for r in rows:
+            print(f"| {name} | {r['rays']:,} | {r['recipe']} | {r['sah_cost']:.2f} | {r['sah_cost'] / base['sah_cost']:.3f} | "
+                  f"{r['mrays_1']:.2f} | {r['mrays_1'] / base['mrays_1']:.2f}x | {r['mrays_all']:.2f} | "
+                  f"{r['mrays_all'] / base['mrays_all']:.2f}x |", flush=True)
+    print(f"\nmedians of {args.rounds} interleaved rounds; hits checked against {recipes[0]}'s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
