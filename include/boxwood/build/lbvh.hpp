@@ -112,10 +112,23 @@ private:
         // The radix split of [a, b] (a < b): the last index that shares more than the range's common prefix
         // with a. (Written so that the search compiles to conditional moves.)
         [[nodiscard]] std::uint32_t split(std::uint32_t a, std::uint32_t b) const {
-            const int dnode = delta(a, b);
+            if (b == a + 1) return a;
             std::uint32_t s = a;
-            for (std::uint32_t t = std::bit_floor(b - a); t >= 1; t /= 2)
-                s += s + t < b && delta(a, s + t) > dnode ? t : 0;
+            if constexpr (sizeof(Key) == 4) {
+                // delta(a, i) > delta(a, b) says that i's code differs from a's only below the highest bit
+                // in which b's does: (codes[a] ^ codes[i]) < bit_floor(codes[a] ^ codes[b]). Where the
+                // codes are all equal the index decides, and the last index that shares a's bits above the
+                // highest bit of a ^ b is a with the bits below it set.
+                const Key ca = codes[a], differ = ca ^ codes[b];
+                if (differ == 0) return a | (std::bit_floor(a ^ b) - 1);
+                const Key below = std::bit_floor(differ);
+                for (std::uint32_t t = std::bit_floor(b - a); t >= 1; t /= 2)
+                    s += s + t < b && (ca ^ codes[s + t]) < below ? t : 0;
+            } else {
+                const int dnode = delta(a, b);
+                for (std::uint32_t t = std::bit_floor(b - a); t >= 1; t /= 2)
+                    s += s + t < b && delta(a, s + t) > dnode ? t : 0;
+            }
             return s;
         }
 
