@@ -97,38 +97,19 @@ private:
         const Aabb<T>* boxes;
         const std::uint32_t* ids;
 
-        // Length of the common prefix of the augmented codes (code, index) at i and j, both in [0, n). For
-        // 30-bit codes the augmented code fits one 64-bit word, which spares a branch.
-        [[nodiscard]] int delta(std::uint32_t i, std::uint32_t j) const {
-            const std::uint32_t index_bits = i ^ j;
-            if constexpr (sizeof(Key) == 4) {
-                return std::countl_zero((std::uint64_t(codes[i] ^ codes[j]) << 32) | index_bits);
-            } else {
-                const Key x = codes[i] ^ codes[j];
-                return x != 0 ? std::countl_zero(x) : 64 + std::countl_zero(index_bits);
-            }
-        }
-
-        // The radix split of [a, b] (a < b): the last index that shares more than the range's common prefix
-        // with a. (Written so that the search compiles to conditional moves.)
+        // The radix split of [a, b] (a < b): the last index whose augmented code (code, index) shares more
+        // than the range's common prefix with a's. Such an index's code differs from a's only below the
+        // highest bit in which b's does: (codes[a] ^ codes[i]) < bit_floor(codes[a] ^ codes[b]). Where the
+        // range's codes are all equal the index decides, and the last index that shares a's bits above the
+        // highest bit of a ^ b is a with the bits below it set. (The search compiles to conditional moves.)
         [[nodiscard]] std::uint32_t split(std::uint32_t a, std::uint32_t b) const {
             if (b == a + 1) return a;
+            const Key ca = codes[a], differ = ca ^ codes[b];
+            if (differ == 0) return a | (std::bit_floor(a ^ b) - 1);
+            const Key below = std::bit_floor(differ);
             std::uint32_t s = a;
-            if constexpr (sizeof(Key) == 4) {
-                // delta(a, i) > delta(a, b) says that i's code differs from a's only below the highest bit
-                // in which b's does: (codes[a] ^ codes[i]) < bit_floor(codes[a] ^ codes[b]). Where the
-                // codes are all equal the index decides, and the last index that shares a's bits above the
-                // highest bit of a ^ b is a with the bits below it set.
-                const Key ca = codes[a], differ = ca ^ codes[b];
-                if (differ == 0) return a | (std::bit_floor(a ^ b) - 1);
-                const Key below = std::bit_floor(differ);
-                for (std::uint32_t t = std::bit_floor(b - a); t >= 1; t /= 2)
-                    s += s + t < b && (ca ^ codes[s + t]) < below ? t : 0;
-            } else {
-                const int dnode = delta(a, b);
-                for (std::uint32_t t = std::bit_floor(b - a); t >= 1; t /= 2)
-                    s += s + t < b && delta(a, s + t) > dnode ? t : 0;
-            }
+            for (std::uint32_t t = std::bit_floor(b - a); t >= 1; t /= 2)
+                s += s + t < b && (ca ^ codes[s + t]) < below ? t : 0;
             return s;
         }
 
