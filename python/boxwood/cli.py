@@ -204,9 +204,12 @@ def _bench(args: argparse.Namespace) -> int:
 BUILDER_ROWS = (
     ("binned_sah", None),
     ("sweep_sah", None),
+    ("spatial_split", None),
     ("lbvh", None),
+    ("hlbvh", None),
     ("ploc", None),
     ("binned_sah", "reinsertion"),
+    ("lbvh", "treelet"),
 )
 
 

@@ -164,3 +164,31 @@ def test_degenerate_inputs_build_with_every_builder(builder):
     flat[:, 2] = 0  # a coplanar sheet
     bvh = boxwood.BVH(flat, F[:1000], builder=builder)
     assert bvh.stats()["max_depth"] <= 64
+
+
+def test_bench_builders_prints_a_checked_row_for_every_builder_and_optimizer(tmp_path, capsys):
+    from boxwood import cli
+
+    import json
+
+    import trimesh
+
+    mesh = tmp_path / "sphere.ply"
+    trimesh.Trimesh(*GENERATED["sphere"](), process=False).export(mesh)
+    path = tmp_path / "builders.json"
+    assert cli.main(["bench", str(mesh), "--builders", "--repeats", "1", "--width", "48", "--height", "48",
+                     "--json", str(path)]) == 0
+
+    report = json.loads(path.read_text())
+    labels = [r["builder"] for r in report["rows"]]
+    assert set(boxwood.BUILDERS) <= set(labels)
+    assert {"binned_sah + reinsertion", "lbvh + treelet"} <= set(labels)
+    sweep = next(r["sah_cost"] for r in report["rows"] if r["builder"] == "sweep_sah")
+    for r in report["rows"]:
+        assert r["sah_cost"] > 0 and r["build_ms"]["1"] > 0 and r["build_ms"]["all"] > 0, r["builder"]
+        assert r["mrays_per_s"]["camera"]["1"] > 0, r["builder"]
+        if r["builder"] == "binned_sah":  # within a few percent of the reference sweep
+            assert r["sah_cost"] <= 1.05 * sweep
+    out = capsys.readouterr().out
+    for label in labels:
+        assert f"| {label} " in out
