@@ -6,9 +6,10 @@
 //   g++ -std=c++20 -O3 -march=native -Iinclude -DBOXWOOD_SOURCE_DIR='"'$PWD'"' bench/build_bench.cpp -o /tmp/build_bench -lpthread
 //   /tmp/build_bench [--reps N] [--builders a,b,...] [scene ...]   (default: dragon, from ../shared/scenes)
 //
-// Columns: boxes (triangle bounds), build (the builder), collapse (SAH leaf collapse, for builders that
-// leave one primitive per leaf; LBVH and PLOC collapse as they build, inside their build column), order (triangles in leaf order), wide (the 8-wide form), total; and the
-// ratio of binned SAH's builder + collapse to each builder's, the figure issue 3's targets name.
+// Columns: boxes (triangle bounds), build (build_bvh: the builder and the SAH leaf collapse, which LBVH and
+// PLOC make as they build and HLBVH as a pass after), order (triangles in leaf order), wide (the 8-wide
+// form), total; and build's Mtris/s and the ratio of binned SAH's build to each builder's, the figures
+// issue 3's targets name.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -36,8 +37,8 @@ double median(std::vector<double> v) {
 }
 
 struct Stages {
-    double boxes = 0, build = 0, collapse = 0, order = 0, wide = 0;
-    [[nodiscard]] double total() const { return boxes + build + collapse + order + wide; }
+    double boxes = 0, build = 0, order = 0, wide = 0;
+    [[nodiscard]] double total() const { return boxes + build + order + wide; }
 };
 
 // Every primitive reachable exactly once and every child box inside its parent, or exit.
@@ -76,19 +77,8 @@ Stages run(std::span<const Triangle<float>> tris, const BuildRecipe<float>& reci
     triangle_bounds<float>(tris, boxes, pool);
     s.boxes = ms_since(t0);
     t0 = Clock::now();
-    BinaryBvh<float> bvh;
-    switch (recipe.builder) {
-        case BuilderKind::binned_sah: bvh = BinnedSahBuilder<float>::build(boxes, recipe.binned_sah, pool); break;
-        case BuilderKind::sweep_sah: bvh = SweepSahBuilder<float>::build(boxes, recipe.sweep_sah, pool); break;
-        case BuilderKind::lbvh: bvh = LbvhBuilder<float>::build_collapsed(boxes, recipe.lbvh, recipe.collapse, pool); break;
-        case BuilderKind::ploc: bvh = PlocBuilder<float>::build_collapsed(boxes, recipe.ploc, recipe.collapse, pool); break;
-        case BuilderKind::hlbvh: bvh = HlbvhBuilder<float>::build(boxes, recipe.hlbvh, pool); break;
-        case BuilderKind::spatial_split: std::exit(2);
-    }
+    BinaryBvh<float> bvh = build_bvh<float>(boxes, recipe, pool);
     s.build = ms_since(t0);
-    t0 = Clock::now();
-    if (detail::needs_collapse(recipe.builder) && recipe.builder == BuilderKind::hlbvh) bvh = collapse_leaves(bvh, recipe.collapse, pool);
-    s.collapse = ms_since(t0);
     t0 = Clock::now();
     MeshBvh<float> mesh;
     mesh.bvh = std::move(bvh);
@@ -153,8 +143,8 @@ int main(int argc, char** argv) {
             std::vector<std::vector<Stages>> samples(recipes.size());
             for (int r = 0; r < reps; ++r)
                 for (std::size_t k = 0; k < recipes.size(); ++k) samples[k].push_back(run(tris, recipes[k], pool));
-            std::printf("  %zu thread%s\n  %-12s %8s %8s %8s %8s %8s %8s %9s %10s %8s\n", pool->size(),
-                        pool->size() > 1 ? "s" : "", "builder", "boxes", "build", "collapse", "order", "wide", "total",
+            std::printf("  %zu thread%s\n  %-12s %8s %8s %8s %8s %8s %9s %10s %8s\n", pool->size(),
+                        pool->size() > 1 ? "s" : "", "builder", "boxes", "build", "order", "wide", "total",
                         "Mtris/s*", "binned/x*", "SAH");
             std::vector<Stages> med(recipes.size());
             for (std::size_t k = 0; k < recipes.size(); ++k) {
@@ -163,18 +153,15 @@ int main(int argc, char** argv) {
                     for (const Stages& s : samples[k]) v.push_back(s.*field);
                     return median(v);
                 };
-                med[k] = {pick(&Stages::boxes), pick(&Stages::build), pick(&Stages::collapse), pick(&Stages::order),
-                          pick(&Stages::wide)};
+                med[k] = {pick(&Stages::boxes), pick(&Stages::build), pick(&Stages::order), pick(&Stages::wide)};
             }
-            const double binned = med[0].build + med[0].collapse;
             for (std::size_t k = 0; k < recipes.size(); ++k) {
-                const double own = med[k].build + med[k].collapse;
-                std::printf("  %-12s %8.1f %8.1f %8.1f %8.1f %8.1f %8.1f %9.2f %10.2f %8.2f\n", builders[k].c_str(),
-                            med[k].boxes, med[k].build, med[k].collapse, med[k].order, med[k].wide, med[k].total(),
-                            double(tris.size()) / own / 1e3, binned / own, sah[k]);
+                std::printf("  %-12s %8.1f %8.1f %8.1f %8.1f %8.1f %9.2f %10.2f %8.2f\n", builders[k].c_str(),
+                            med[k].boxes, med[k].build, med[k].order, med[k].wide, med[k].total(),
+                            double(tris.size()) / med[k].build / 1e3, med[0].build / med[k].build, sah[k]);
             }
         }
-        std::printf("  * builder + collapse only; binned/x: binned SAH's (first row's) builder + collapse over this row's\n");
+        std::printf("  * of the build column; binned/x: binned SAH's (the first row's) build over this row's\n");
     }
     return 0;
 }

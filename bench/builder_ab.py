@@ -23,22 +23,14 @@ import numpy as np
 
 import boxwood
 from boxwood import meshio, workloads
+from boxwood.cli import _tie_tolerant_disagreement  # the check bench --builders makes across builders
 
 SCENES = Path(os.environ.get("BOXWOOD_SCENES", Path(__file__).resolve().parents[2] / "shared" / "scenes"))
-T_RELATIVE_TOLERANCE = 1e-4
 
 
 def parse_recipe(text: str) -> tuple[str, str | None]:
     builder, _, optimizer = text.partition("+")
     return builder, optimizer or None
-
-
-def disagreement(hits, reference) -> int:
-    """Rays whose hit differs from the reference: hit or miss, or t beyond a relative tolerance."""
-    hit, ref_hit = np.asarray(hits.prim_id) >= 0, np.asarray(reference.prim_id) >= 0
-    both = hit & ref_hit
-    t, t_ref = np.asarray(hits.t)[both], np.asarray(reference.t)[both]
-    return int(np.count_nonzero(hit != ref_hit) + np.count_nonzero(np.abs(t - t_ref) > T_RELATIVE_TOLERANCE * np.abs(t_ref)))
 
 
 def measure(vertices: np.ndarray, faces: np.ndarray, recipes: list[str], rounds: int) -> list[dict]:
@@ -51,9 +43,9 @@ def measure(vertices: np.ndarray, faces: np.ndarray, recipes: list[str], rounds:
     origins, directions, _ = workloads.diffuse_rays(vertices, faces, *camera, trees[0].intersect(*camera))
     reference = trees[0].intersect(origins, directions)
     for text, bvh in zip(recipes, trees):
-        bad = disagreement(bvh.intersect(origins, directions), reference)
-        if bad:
-            raise SystemExit(f"builder_ab: {text}: {bad} diffuse rays differ from {recipes[0]}'s hits")
+        problem = _tie_tolerant_disagreement(bvh.intersect(origins, directions), reference)
+        if problem:
+            raise SystemExit(f"builder_ab: {text}: {problem}")
     times: dict[tuple[int, int | None], list[float]] = {(k, t): [] for k in range(len(trees)) for t in (1, None)}
     for _ in range(rounds):
         for threads in (1, None):

@@ -123,11 +123,15 @@ namespace detail {
 [[nodiscard]] constexpr bool needs_collapse(BuilderKind k) {
     return k == BuilderKind::lbvh || k == BuilderKind::hlbvh || k == BuilderKind::ploc;
 }
+// Whether it can make the collapse's decisions as it builds (build_collapsed, the bytes of the separate pass).
+[[nodiscard]] constexpr bool collapses_while_building(BuilderKind k) {
+    return k == BuilderKind::lbvh || k == BuilderKind::ploc;
+}
 
 // The recipe's steps after the builder: the leaf collapse where the builder needs it, then the optimizer.
 // The treelet optimizer ends with the collapse itself and works best on one-primitive leaves (Karras &
 // Aila restructure before collapsing), so it takes such a builder's tree uncollapsed.
-// `collapsed`: the builder has already applied recipe.collapse (LBVH does it as it builds).
+// `collapsed`: the builder has already applied recipe.collapse (collapses_while_building).
 template <class T>
 [[nodiscard]] BinaryBvh<T> finish_recipe(BinaryBvh<T> bvh, const BuildRecipe<T>& recipe, ThreadPool* pool,
                                          bool collapsed = false) {
@@ -149,20 +153,15 @@ template <class T>
 [[nodiscard]] BinaryBvh<T> build_bvh(std::span<const Aabb<T>> boxes, const BuildRecipe<T>& recipe,
                                      ThreadPool* pool = nullptr) {
     BinaryBvh<T> bvh;
-    // The treelet optimizer takes one-primitive leaves; otherwise LBVH and PLOC collapse as they build.
-    const bool collapsed = (recipe.builder == BuilderKind::lbvh || recipe.builder == BuilderKind::ploc) &&
-                           recipe.optimizer != OptimizerKind::treelet;
+    // Those that can collapse as they build do, except for the treelet optimizer, which takes one-primitive
+    // leaves (a leaf limit of 1 collapses nothing).
+    const bool collapsed = detail::collapses_while_building(recipe.builder) && recipe.optimizer != OptimizerKind::treelet;
+    const CollapseConfig collapse = collapsed ? recipe.collapse : CollapseConfig{.max_leaf_size = 1};
     switch (recipe.builder) {
         case BuilderKind::binned_sah: bvh = BinnedSahBuilder<T>::build(boxes, recipe.binned_sah, pool); break;
         case BuilderKind::sweep_sah: bvh = SweepSahBuilder<T>::build(boxes, recipe.sweep_sah, pool); break;
-        case BuilderKind::lbvh:
-            bvh = collapsed ? LbvhBuilder<T>::build_collapsed(boxes, recipe.lbvh, recipe.collapse, pool)
-                            : LbvhBuilder<T>::build(boxes, recipe.lbvh, pool);
-            break;
-        case BuilderKind::ploc:
-            bvh = collapsed ? PlocBuilder<T>::build_collapsed(boxes, recipe.ploc, recipe.collapse, pool)
-                            : PlocBuilder<T>::build(boxes, recipe.ploc, pool);
-            break;
+        case BuilderKind::lbvh: bvh = LbvhBuilder<T>::build_collapsed(boxes, recipe.lbvh, collapse, pool); break;
+        case BuilderKind::ploc: bvh = PlocBuilder<T>::build_collapsed(boxes, recipe.ploc, collapse, pool); break;
         case BuilderKind::hlbvh: bvh = HlbvhBuilder<T>::build(boxes, recipe.hlbvh, pool); break;
         case BuilderKind::spatial_split:
             throw std::invalid_argument("builder spatial_split needs triangles: use build_mesh_bvh");

@@ -10,7 +10,8 @@
 //   C_leaf(n) = intersection_cost * N(n) * A(n)       (N(n) <= max_leaf_size),
 // where the subtree's cost is traversal_cost * A(n) plus its children's (already collapsed) costs. This
 // is the optimal cut of the given tree under the SAH, so the result never costs more than the input.
-// (LbvhBuilder::build_collapsed makes the same decisions while it builds; this pass takes any tree.)
+// (LbvhBuilder and PlocBuilder::build_collapsed make the same decisions, through collapse_choice, while
+// they build; this pass takes any tree.)
 #include <cmath>
 #include <cstddef>
 #include <cstdint>

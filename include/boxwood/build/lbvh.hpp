@@ -141,7 +141,7 @@ private:
                 node.hi = box.hi;
                 node.index = s.a;
                 node.prim_count = 1;
-                return {box, double(ci) * double(box.half_area())};
+                return {box, ci * double(box.half_area())};
             }
             Sub c[2];
             children(s, c);
