@@ -37,7 +37,7 @@ class MeshBvhF32:
 
     def set_recipe(self, builder: str | None, optimizer: str | None, quality: str | None, settings: dict, build_ms: float, threads: int) -> None: ...
 
-    def move_vertices(self, vertices: Annotated[NDArray, dict(device='cpu', writable=False)], faces: Annotated[NDArray, dict(device='cpu', writable=False)], repair: bool, refit_threshold: float, rebuild_threshold: float, partial_max_fraction: float, partial_min_share: float, threads: object | None) -> object:
+    def move_vertices(self, vertices: Annotated[NDArray, dict(device='cpu', writable=False)], faces: Annotated[NDArray, dict(device='cpu', writable=False)], repair: bool, refit_threshold: float, rebuild_threshold: float, partial_max_fraction: float, partial_min_share: float, ray_ms: float, own_recipe: bool, threads: object | None) -> object:
         """
         Refit to new vertices (same faces); with repair, refit and repair by the update policy
         """
@@ -69,7 +69,7 @@ class MeshBvhF64:
 
     def set_recipe(self, builder: str | None, optimizer: str | None, quality: str | None, settings: dict, build_ms: float, threads: int) -> None: ...
 
-    def move_vertices(self, vertices: Annotated[NDArray, dict(device='cpu', writable=False)], faces: Annotated[NDArray, dict(device='cpu', writable=False)], repair: bool, refit_threshold: float, rebuild_threshold: float, partial_max_fraction: float, partial_min_share: float, threads: object | None) -> object:
+    def move_vertices(self, vertices: Annotated[NDArray, dict(device='cpu', writable=False)], faces: Annotated[NDArray, dict(device='cpu', writable=False)], repair: bool, refit_threshold: float, rebuild_threshold: float, partial_max_fraction: float, partial_min_share: float, ray_ms: float, own_recipe: bool, threads: object | None) -> object:
         """
         Refit to new vertices (same faces); with repair, refit and repair by the update policy
         """

@@ -494,8 +494,12 @@ def _summarise(strategy: dict, ray_budget: int) -> None:
     costs = [r["sah_cost"] for r in frames if r["sah_cost"] is not None]
     ratios = [r["sah_ratio_to_rebuilt"] for r in frames if "sah_ratio_to_rebuilt" in r]
     actions: dict[str, int] = {}
+    rebuilds: dict[str, int] = {}  # the policy's full rebuilds by builder, and those discarded
     for r in frames:
         actions[r["action"]] = actions.get(r["action"], 0) + 1
+        label = _rebuild_label(r)
+        if label:
+            rebuilds[label] = rebuilds.get(label, 0) + 1
     strategy["summary"] = {
         "update_ms_median": statistics.median(update), "update_ms_max": max(update),
         "update_ms_mean": statistics.mean(update),
@@ -506,6 +510,7 @@ def _summarise(strategy: dict, ray_budget: int) -> None:
         "total_ms_mean": statistics.mean(totals) if totals else None,
         "total_ms_median": statistics.median(totals) if totals else None,
         "actions": actions,
+        "rebuilds": rebuilds,
     }
 
 
@@ -572,8 +577,21 @@ def _cost(value: float | None, digits: int = 2) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
 
-def _actions(actions: dict[str, int]) -> str:
-    return ", ".join(f"{name} {count}" for name, count in actions.items())
+def _rebuild_label(record: dict) -> str | None:
+    """For a policy frame that ran a full rebuild: its builder ("own" / "fast"), or "fast discarded" (own
+    discarded) when its tree was worse than the refitted one; None otherwise."""
+    report = record.get("update_report") or {}
+    with_ = report.get("rebuilt_with")
+    if with_ is None:
+        return None
+    return f"{with_} discarded" if report.get("rebuild_discarded") else with_
+
+
+def _actions(actions: dict[str, int], rebuilds: dict[str, int] | None = None) -> str:
+    text = ", ".join(f"{name} {count}" for name, count in actions.items())
+    if rebuilds:
+        text += " (full: " + ", ".join(f"{name} {count}" for name, count in sorted(rebuilds.items())) + ")"
+    return text
 
 
 def format_report(report: dict, command: str | None = None) -> str:
@@ -598,7 +616,7 @@ def format_report(report: dict, command: str | None = None) -> str:
             rows.append([label, _ms(s["update_ms_median"]), _ms(s["update_ms_max"]), _cost(s["sah_cost_first"]),
                          _cost(s["sah_cost_last"]), _cost(s["sah_ratio_to_rebuilt_last"], 3),
                          _cli._rate(s["mrays_per_s_median"]), _cli._rate(s["mrays_per_s_last"]),
-                         _ms(s["total_ms_mean"]), _ms(s["total_ms_median"]), _actions(s["actions"])])
+                         _ms(s["total_ms_mean"]), _ms(s["total_ms_median"]), _actions(s["actions"], s.get("rebuilds"))])
         lines += _cli._markdown_table(headers, rows, right_aligned=set(range(1, len(headers) - 1)))
         if "note" in entry:
             commit = statistics.median(r["commit_ms"] for r in entry["strategies"][SCENE_STRATEGY]["frames"])
@@ -607,7 +625,8 @@ def format_report(report: dict, command: str | None = None) -> str:
                           f"ms) + commit (median {_ms(commit)} ms)."]
     lines += ["", f"Update: wall time of the call (refit: bvh.refit; rebuild: boxwood.BVH(..., quality="
                   f"\"{report['rebuild_quality']}\"), the builder update() uses for full rebuilds; policy: "
-                  "bvh.update with its default thresholds), frames 1..N after a build over frame 0 (refit and "
+                  "bvh.update(..., ray_ms=the ray budget at the rate measured last, rebuild=\"auto\"): \"own\" rebuilds use the "
+                  "default builder, \"fast\" ones the fast preset), frames 1..N after a build over frame 0 (refit and "
                   "policy: the default builder). SAH cost from bvh.stats() (Ct = Ci = 1), frame 0: that first tree; "
                   "/ rebuilt: over a "
                   "fresh fast-preset tree of the last frame. Mrays/s: closest-hit diffuse rays of the protocol "

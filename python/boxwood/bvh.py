@@ -520,11 +520,11 @@ class BVH:
             ValueError naming the first non-finite vertex or out-of-range index; for a spatial_split tree.
         """
         self._impl.move_vertices(_as_n3(vertices, "vertices", "f"), self._require_faces("refit"), False,
-                                 1.0, 1.0, 0.0, 1.0, 0.0, _threads(threads))
+                                 1.0, 1.0, 0.0, 1.0, 0.0, False, _threads(threads))
 
     def update(self, vertices, refit_threshold: float = 1.2, rebuild_threshold: float = 3.0,
                partial_max_fraction: float = 0.25, partial_min_share: float = 0.6,
-               ray_ms: float | None = None, threads: int | None = None) -> dict:
+               ray_ms: float | None = None, rebuild: str = "auto", threads: int | None = None) -> dict:
         """Moves the mesh to new vertex positions and repairs the tree as far as its SAH cost says.
 
         The tree is refitted; if its SAH cost grew by more than ``refit_threshold`` times the cost at the
@@ -540,22 +540,37 @@ class BVH:
         1)``, reaches the time a rebuild takes (the last one timed; until one has been, the thresholds decide).
         It may change from call to call without resetting the reference.
 
+        ``rebuild`` picks the full rebuilds' builder. ``"fast"``: always the fast preset (LBVH + leaf collapse).
+        ``"auto"`` (default): with ``ray_ms``, the builder this tree was built with is weighed against the fast
+        one: each is bought once the ray time lost against the tree it would give reaches its build time (the
+        fast one's tree quality is learnt from its first rebuild, which is tried first), and the slower one is
+        chosen instead of the fast one when its better trees repay the difference over a period as long as the
+        last. A twisting mesh first built with binned SAH is then rebuilt with binned SAH (a fast tree would be
+        worse than the refitted one), an explosion with the fast builder. Without ``ray_ms`` both settings use
+        the fast preset. Either way, a full rebuild whose tree has a higher SAH cost than the refitted tree is
+        discarded (the refitted tree stays, ``action`` is ``"refit"`` and ``rebuild_discarded`` True), and its
+        cost becomes the reference.
+
         Returns:
             dict: ``action`` (``"refit"``, ``"partial"`` or ``"rebuild"``), ``cost_before``,
             ``cost_after_refit``, ``cost_after``, ``refit_ms``, ``measure_ms``, ``rebuild_ms``,
             ``rebuilt_subtrees``, ``rebuilt_primitives``; with ``ray_ms``: ``lost_ray_ms`` (the loss so far,
             this frame included; 0 after a rebuild) and ``expected_rebuild_ms`` (what it was weighed against;
-            0 while no rebuild has been timed).
+            0 while no rebuild has been timed); ``rebuilt_with`` (``"fast"``, ``"own"`` or None when no full
+            rebuild ran), ``rebuilt_cost`` (its tree's SAH cost, 0 if none) and ``rebuild_discarded``.
 
         Raises:
-            ValueError: a threshold out of range, ``ray_ms`` negative or not finite, or bad vertices.
+            ValueError: a threshold out of range, ``ray_ms`` negative or not finite, an unknown ``rebuild``, or
+                bad vertices.
         """
         ray = 0.0 if ray_ms is None else float(ray_ms)
         if not (math.isfinite(ray) and ray >= 0):
             raise ValueError(f"ray_ms must be finite and >= 0, got {ray_ms!r}")
+        if rebuild not in ("auto", "fast"):
+            raise ValueError(f"rebuild must be 'auto' or 'fast', got {rebuild!r}")
         return self._impl.move_vertices(_as_n3(vertices, "vertices", "f"), self._require_faces("update"), True,
                                         float(refit_threshold), float(rebuild_threshold), float(partial_max_fraction),
-                                        float(partial_min_share), ray, _threads(threads))
+                                        float(partial_min_share), ray, rebuild == "auto", _threads(threads))
 
     def _require_faces(self, what: str) -> np.ndarray:
         if self._faces is None:

@@ -154,7 +154,7 @@ public:
     // only, or, with a policy config, refit and repair as update/policy.hpp decides. Returns the report.
     nb::object move_vertices(const AnyArray& vertices, const AnyArray& faces, bool repair, double refit_threshold,
                              double rebuild_threshold, double partial_max_fraction, double partial_min_share,
-                             double ray_ms, nb::handle threads) {
+                             double ray_ms, bool own_recipe, nb::handle threads) {
         const auto v = view_n3<double>(vertices, "vertices", true);
         const auto f = view_n3<std::int64_t>(faces, "faces", false);
         const std::size_t nv = vertices.shape(0), nf = faces.shape(0);
@@ -190,11 +190,21 @@ public:
                 config.rebuild_threshold = rebuild_threshold;
                 config.partial_max_fraction = partial_max_fraction;
                 config.partial_min_share = partial_min_share;
+                // With ray_ms, full rebuilds may also use the builder that made this tree (see policy.hpp's
+                // two recipes), priced at its first build's time until one is timed.
+                config.quality_rebuild.reset();
+                config.quality_rebuild_ms = 0;
+                if (own_recipe && recipe_.builder != BuilderKind::spatial_split &&
+                    (recipe_.builder != config.rebuild.builder || recipe_.optimizer != config.rebuild.optimizer)) {
+                    config.quality_rebuild = recipe_;
+                    config.quality_rebuild_ms = build_ms_;
+                }
                 // New thresholds: the tree as it is now becomes the reference that growth is measured against.
                 if (!same_policy(policy_->config(), config)) policy_.emplace(old->mesh, config);
                 policy_->set_ray_ms(ray_ms);  // the caller's ray time may change every frame: not a new reference
                 report = update<T>(state->mesh, tris, *policy_, p);
-                if (report.action == UpdateAction::full_rebuild) state->rebuilt_with = config.rebuild;
+                if (report.action == UpdateAction::full_rebuild)
+                    state->rebuilt_with = report.rebuilt_with_quality ? *config.quality_rebuild : config.rebuild;
             } else {
                 refit<T>(state->mesh, tris, p);
             }
@@ -217,6 +227,11 @@ public:
         d["rebuilt_primitives"] = report.rebuilt_primitives;
         d["lost_ray_ms"] = report.lost_ray_ms;
         d["expected_rebuild_ms"] = report.expected_rebuild_ms;
+        d["rebuilt_with"] = report.rebuild_ms > 0 && report.action != UpdateAction::partial_rebuild
+                                ? nb::cast(report.rebuilt_with_quality ? "own" : "fast")
+                                : nb::none();
+        d["rebuild_discarded"] = report.rebuild_discarded;
+        d["rebuilt_cost"] = report.rebuilt_cost;
         return d;
     }
 
@@ -502,7 +517,8 @@ private:
     }
     static bool same_policy(const typename UpdatePolicy<T>::Config& a, const typename UpdatePolicy<T>::Config& b) {
         return a.refit_threshold == b.refit_threshold && a.rebuild_threshold == b.rebuild_threshold &&
-               a.partial_max_fraction == b.partial_max_fraction && a.partial_min_share == b.partial_min_share;
+               a.partial_max_fraction == b.partial_max_fraction && a.partial_min_share == b.partial_min_share &&
+               a.quality_rebuild.has_value() == b.quality_rebuild.has_value();
     }
 
     static nb::tuple wrap(LoadedMeshBvh<T>&& loaded) {
@@ -558,7 +574,8 @@ void register_mesh_bvh(nb::module_& m, const char* name) {
         .def("set_recipe", &C::set_recipe, "builder"_a.none(), "optimizer"_a.none(), "quality"_a.none(), "settings"_a,
              "build_ms"_a, "threads"_a)
         .def("move_vertices", &C::move_vertices, "vertices"_a, "faces"_a, "repair"_a, "refit_threshold"_a,
-             "rebuild_threshold"_a, "partial_max_fraction"_a, "partial_min_share"_a, "ray_ms"_a, "threads"_a.none(),
+             "rebuild_threshold"_a, "partial_max_fraction"_a, "partial_min_share"_a, "ray_ms"_a, "own_recipe"_a,
+             "threads"_a.none(),
              "Refit to new vertices (same faces); with repair, refit and repair by the update policy")
         .def("to_bytes", &C::to_bytes, "metadata"_a)
         .def("save", &C::save, "path"_a, "metadata"_a)

@@ -188,6 +188,7 @@ TEST(UpdatePolicy, Thresholds) {
     bad([](auto& c) { c.ray_ms = -1; });
     bad([](auto& c) { c.ray_ms = std::numeric_limits<double>::quiet_NaN(); });
     bad([](auto& c) { c.rebuild_ms = std::numeric_limits<double>::infinity(); });
+    bad([](auto& c) { c.quality_rebuild_ms = -1; });
 }
 
 // With the caller's ray time, the loss ray_ms (growth - 1) is summed frame by frame and the tree is rebuilt
@@ -215,7 +216,7 @@ TEST(UpdatePolicy, RayTimeWeighsLossAgainstRebuild) {
             lost += c.ray_ms * std::max(0.0, r.cost_after_refit / r.cost_before - 1.0);
             EXPECT_NEAR(r.lost_ray_ms, lost, 1e-9 * lost) << f;
             EXPECT_EQ(r.expected_rebuild_ms, 2.0) << f;
-            if (r.action == UpdateAction::refit) {
+            if (r.action == UpdateAction::refit && !r.rebuild_discarded) {
                 EXPECT_LT(lost, 2.0) << f;
                 continue;
             }
@@ -227,7 +228,8 @@ TEST(UpdatePolicy, RayTimeWeighsLossAgainstRebuild) {
             const UpdateReport next = update<float>(mesh, now, policy);
             EXPECT_EQ(next.action, UpdateAction::refit);
             EXPECT_EQ(next.lost_ray_ms, 0.0);
-            EXPECT_EQ(next.expected_rebuild_ms, r.action == UpdateAction::full_rebuild ? r.rebuild_ms : 2.0);
+            const bool full = r.action == UpdateAction::full_rebuild || r.rebuild_discarded;
+            EXPECT_EQ(next.expected_rebuild_ms, full ? r.rebuild_ms : 2.0);
         }
         EXPECT_TRUE(rebuilt);
     }
@@ -261,6 +263,97 @@ TEST(UpdatePolicy, RayTimeWeighsLossAgainstRebuild) {
         const UpdateReport r2 = update<float>(mesh, later, policy);
         EXPECT_EQ(r2.action, UpdateAction::refit);  // the loss is tiny next to the rebuild just timed
         EXPECT_EQ(r2.expected_rebuild_ms, r.rebuild_ms);
+    }
+}
+
+// A full rebuild whose tree costs more than the refitted one is dropped: the refitted tree stays (its bytes
+// those of a plain refit), the rebuilt tree's cost becomes the reference, and the next frames refit.
+TEST(UpdatePolicy, WorseRebuildIsDiscarded) {
+    const auto tris = sphere_mesh();
+    const MeshBvh<float> built = build_mesh_bvh<float>(tris, preset<float>(Quality::high));
+    const auto now = moved(tris, [](const V& p) { return V{p.x * 1.05f, p.y + 0.05f * std::sin(p.x), p.z}; });
+    UpdatePolicy<float>::Config c;
+    c.refit_threshold = 1.0;  // rebuild at any growth: a fast rebuild of a stretched high-quality tree
+    c.partial_max_fraction = 0;
+    for (const bool discard : {true, false}) {
+        c.discard_worse_rebuilds = discard;
+        MeshBvh<float> mesh = built, refitted = built;
+        refit<float>(refitted, now);
+        UpdatePolicy<float> policy(mesh, c);
+        const UpdateReport r = update<float>(mesh, now, policy);
+        ASSERT_GT(r.rebuilt_cost, r.cost_after_refit) << "the scene must make LBVH's tree the worse one";
+        expect_valid(mesh, now, 5);
+        EXPECT_FALSE(r.rebuilt_with_quality);
+        EXPECT_GT(r.rebuild_ms, 0.0);
+        if (!discard) {
+            EXPECT_EQ(r.action, UpdateAction::full_rebuild);
+            EXPECT_EQ(r.cost_after, r.rebuilt_cost);
+            continue;
+        }
+        EXPECT_EQ(r.action, UpdateAction::refit);
+        EXPECT_TRUE(r.rebuild_discarded);
+        EXPECT_EQ(r.cost_after, r.cost_after_refit);
+        EXPECT_EQ(policy.build_cost(), r.rebuilt_cost);
+        ASSERT_EQ(mesh.bvh.nodes.size(), refitted.bvh.nodes.size());
+        EXPECT_EQ(std::memcmp(mesh.bvh.nodes.data(), refitted.bvh.nodes.data(),
+                              mesh.bvh.nodes.size() * sizeof(mesh.bvh.nodes[0])), 0);
+        const UpdateReport next = update<float>(mesh, now, policy);
+        EXPECT_EQ(next.action, UpdateAction::refit);
+        EXPECT_FALSE(next.rebuild_discarded);
+        EXPECT_EQ(next.cost_before, r.rebuilt_cost);
+    }
+}
+
+// Two recipes with the caller's ray time: the fast one is tried first (its cost gives rho); a tree whose refit
+// beats the fast rebuild's is then rebuilt with the quality recipe once the loss against that recipe's
+// expected cost reaches its price; while fast rebuilds are kept, the quality recipe is not bought, however cheap.
+TEST(UpdatePolicy, TwoRecipesWeighQualityAgainstPrice) {
+    const auto tris = sphere_mesh();
+    const BuildRecipe<float> quality = preset<float>(Quality::high);
+    const MeshBvh<float> built = build_mesh_bvh<float>(tris, quality);
+    const auto now = moved(tris, [](const V& p) { return V{p.x * 1.05f, p.y + 0.05f * std::sin(p.x), p.z}; });
+    UpdatePolicy<float>::Config c;
+    c.partial_max_fraction = 0;
+    c.quality_rebuild = quality;
+    c.ray_ms = 1000;
+    c.quality_rebuild_ms = 1e-3;  // a cheap quality rebuild: due at once
+    {
+        MeshBvh<float> mesh = built;
+        UpdatePolicy<float> policy(mesh, c);
+        const UpdateReport first = update<float>(mesh, now, policy);
+        EXPECT_TRUE(first.rebuild_discarded) << "the fast tree is tried first and is the worse";
+        EXPECT_FALSE(first.rebuilt_with_quality);
+        EXPECT_NEAR(policy.cost_ratio(), first.rebuilt_cost / first.cost_before, 1e-12);
+        EXPECT_GT(policy.cost_ratio(), 1.0);
+        const UpdateReport second = update<float>(mesh, now, policy);
+        EXPECT_TRUE(second.rebuilt_with_quality);
+        EXPECT_EQ(second.action, UpdateAction::full_rebuild);
+        EXPECT_LT(second.cost_after, second.cost_after_refit);
+        expect_valid(mesh, now, 6);
+        const MeshBvh<float> direct = build_mesh_bvh<float>(now, quality);
+        std::vector<double> terms(direct.bvh.nodes.size());
+        EXPECT_EQ(second.cost_after, policy.measure(direct.bvh, terms, nullptr)) << "the quality recipe's tree";
+    }
+    {   // Fast rebuilds kept (never discarded here): only they are bought, frame after frame.
+        UpdatePolicy<float>::Config d = c;
+        d.rebuild_ms = 1e-3;
+        d.discard_worse_rebuilds = false;
+        MeshBvh<float> mesh = built;
+        UpdatePolicy<float> policy(mesh, d);
+        const UpdateReport first = update<float>(mesh, now, policy);  // rho unknown: the fast one first
+        EXPECT_EQ(first.action, UpdateAction::full_rebuild);
+        EXPECT_FALSE(first.rebuilt_with_quality);
+        const double rho = policy.cost_ratio();
+        ASSERT_GT(rho, 0.0);
+        int fast = 0;
+        for (int f = 2; f < 12; ++f) {
+            const float a = 0.05f * float(f);
+            const auto frame = moved(tris, [a](const V& p) { return V{p.x * (1 + a), p.y + a * std::sin(p.x), p.z}; });
+            const UpdateReport r = update<float>(mesh, frame, policy);
+            EXPECT_FALSE(r.rebuilt_with_quality) << f;
+            fast += r.action == UpdateAction::full_rebuild;
+        }
+        EXPECT_GT(fast, 0);
     }
 }
 

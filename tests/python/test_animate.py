@@ -45,6 +45,10 @@ def _check_report(report: dict, frames: int) -> None:
             assert sum(summary["actions"].values()) == frames
             if name != "instances":
                 assert set(summary["actions"]) <= set(animate.ACTIONS)
+                if strategy == "policy":  # its full rebuilds by builder: those kept are its "rebuild" frames
+                    kept = sum(n for label, n in summary["rebuilds"].items() if not label.endswith("discarded"))
+                    assert kept == summary["actions"].get("rebuild", 0)
+                assert set(summary["rebuilds"]) <= {"own", "fast", "own discarded", "fast discarded"}
                 assert summary["sah_cost_first"] > 0 and summary["sah_cost_last"] > 0
                 assert summary["sah_ratio_to_rebuilt_last"] > 0
         if name != "instances":

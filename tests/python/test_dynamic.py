@@ -74,26 +74,54 @@ def test_update_with_ray_time_weighs_loss_against_rebuild():
     rng = np.random.default_rng(3)
     scrambled = rng.permutation(V)
     bvh = boxwood.BVH(V, F)
-    # No rebuild timed yet: the thresholds decide, and the rebuild they ask for is timed.
-    r = bvh.update(scrambled, ray_ms=1e-6)
+    # Fast rebuilds only. No rebuild timed yet: the thresholds decide, and the rebuild they ask for is timed.
+    r = bvh.update(scrambled, ray_ms=1e-6, rebuild="fast")
     assert r["action"] == "rebuild" and r["expected_rebuild_ms"] == 0.0
     # Now cheap rays never pay for a rebuild, even for a tree past the refit threshold (another scramble).
-    r2 = bvh.update(rng.permutation(V), ray_ms=1e-6)
+    r2 = bvh.update(rng.permutation(V), ray_ms=1e-6, rebuild="fast")
     assert r2["action"] == "refit" and r2["cost_after_refit"] > 1.2 * r2["cost_before"]
     assert r2["expected_rebuild_ms"] == r["rebuild_ms"]
     assert r2["lost_ray_ms"] == pytest.approx(1e-6 * (r2["cost_after_refit"] / r2["cost_before"] - 1))
     # Expensive rays: the loss passes the rebuild time at once, so the same tree is rebuilt, and the loss
     # starts again from zero.
     C = rng.permutation(V)
-    r3 = bvh.update(C, ray_ms=1e9)
+    r3 = bvh.update(C, ray_ms=1e9, rebuild="fast")
     assert r3["action"] in ("partial", "rebuild") and r3["lost_ray_ms"] >= r3["expected_rebuild_ms"] > 0
-    assert bvh.update(C, ray_ms=1e9)["lost_ray_ms"] < 1e-3  # growth 1 to rounding
+    assert bvh.update(C, ray_ms=1e9, rebuild="fast")["lost_ray_ms"] < 1e-3  # growth 1 to rounding
     fresh = boxwood.BVH(C, F)
     o, d = rng.uniform(-2, 2, (300, 3)), rng.normal(size=(300, 3))
     assert np.allclose(bvh.intersect(o, d).t, fresh.intersect(o, d).t, rtol=1e-5)
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="ray_ms"):
             bvh.update(V, ray_ms=bad)
+
+
+def test_update_auto_uses_the_trees_own_builder_once_a_fast_rebuild_is_no_better():
+    V, F = sphere()
+    bent = V * np.array([1.05, 1.0, 1.0]) + np.stack([0 * V[:, 0], 0.05 * np.sin(V[:, 0]), 0 * V[:, 0]], axis=1)
+    bvh = boxwood.BVH(V, F)  # binned SAH
+    # Expensive rays: a rebuild is due at once. The fast builder is tried first; its tree is worse than the
+    # refitted binned SAH tree, so it is discarded and the refitted tree stays.
+    r = bvh.update(bent, ray_ms=1e9)
+    assert r["rebuilt_with"] == "fast" and r["rebuild_discarded"] and r["action"] == "refit"
+    assert r["rebuilt_cost"] > r["cost_after_refit"] == r["cost_after"]
+    assert bvh.stats()["builder"] == "binned_sah"
+    # Then the tree's own builder: a better tree than the refitted one.
+    r2 = bvh.update(bent, ray_ms=1e9)
+    assert r2["rebuilt_with"] == "own" and r2["action"] == "rebuild" and not r2["rebuild_discarded"]
+    assert r2["cost_after"] == r2["rebuilt_cost"] < r2["cost_after_refit"]
+    assert bvh.stats()["builder"] == "binned_sah"
+    fresh = boxwood.BVH(bent, F)
+    assert r2["cost_after"] == pytest.approx(fresh.stats()["sah_cost"], rel=1e-6)
+    rng = np.random.default_rng(5)
+    o, d = rng.uniform(-2, 2, (300, 3)), rng.normal(size=(300, 3))
+    assert np.array_equal(bvh.intersect(o, d).prim_id, fresh.intersect(o, d).prim_id)
+    # rebuild="fast" never uses it; an unknown name is refused.
+    b2 = boxwood.BVH(V, F)
+    for _ in range(2):
+        assert b2.update(bent, ray_ms=1e9, rebuild="fast")["rebuilt_with"] in ("fast", None)
+    with pytest.raises(ValueError, match="rebuild"):
+        b2.update(bent, rebuild="sah")
 
 
 def test_refits_reuse_buffers_only_when_nobody_holds_the_old_tree():

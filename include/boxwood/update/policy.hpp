@@ -27,6 +27,21 @@
 // rent-or-buy rule (2-competitive whatever the motion; for a loss growing linearly with the frames since the
 // rebuild it picks the period that minimises rebuild plus loss per frame). Until a rebuild has been timed, the
 // thresholds decide.
+//
+// Two recipes (Config::quality_rebuild, e.g. the builder that made the tree, beside the fast Config::rebuild):
+// a fast rebuild of a tree first built by a slower, better builder can cost more than the refitted tree (a
+// twisting armadillo: LBVH's tree 2-6% above the refitted binned SAH tree, binned SAH's 10-20% below it).
+// Each recipe r has its price (its last rebuild's time) and an expected cost: the cost of the last rebuild,
+// scaled by the measured ratio rho = cost(fast tree) / cost(quality tree) when the last rebuild used the
+// other recipe. The loss is kept against each (ray_ms (cost_after_refit / expected_r - 1), summed since the
+// last rebuild), and a recipe is bought once its loss reaches its price; the quality recipe only while the
+// last fast rebuild was discarded (below), so it is tried first. The quality recipe is kept for the case
+// where the fast one cannot help: on an exploding dragon the binned SAH trees were 8-10% below LBVH's in SAH
+// cost but traced no faster, and weighing that SAH gain against the price bought them at a loss.
+//
+// A full rebuild whose tree costs more than the refitted one is discarded (Config::discard_worse_rebuilds):
+// the refitted tree stays, and the rebuilt tree's cost becomes the reference, since it is what a rebuild
+// gives on this geometry.
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -63,6 +78,10 @@ struct UpdateReport {
     // With Config::ray_ms: the ray time lost to the refitted tree since the last rebuild, this frame included
     // (0 after a rebuild), and the rebuild time it was weighed against (0 while none has been timed).
     double lost_ray_ms = 0, expected_rebuild_ms = 0;
+    // A full rebuild: whether it used Config::quality_rebuild, the cost of the tree it built, and whether
+    // that tree was discarded for costing more than the refitted one (action is then refit).
+    bool rebuilt_with_quality = false, rebuild_discarded = false;
+    double rebuilt_cost = 0;
 };
 
 template <class T>
@@ -90,7 +109,16 @@ public:
         double ray_ms = 0;
         // The expected rebuild time in ms before update() has timed one (0: unknown, thresholds until then).
         double rebuild_ms = 0;
+        // With ray_ms: a slower recipe giving better trees, weighed against `rebuild` (see the header
+        // comment). The tree given to the constructor is taken to be this recipe's. Unset: `rebuild` only.
+        std::optional<BuildRecipe<T>> quality_rebuild;
+        double quality_rebuild_ms = 0;  // its expected time before one is timed (e.g. the first build's)
+        // Keep the refitted tree when a full rebuild's costs more (see the header comment).
+        bool discard_worse_rebuilds = true;
     };
+
+    // Which recipe a full rebuild uses.
+    enum class Recipe { fast, quality };
 
     // Records `mesh` as just built: its cost is the reference that growth is measured against.
     explicit UpdatePolicy(const MeshBvh<T>& mesh, const Config& config = {}) : config_(config) {
@@ -106,15 +134,26 @@ public:
         if (config.partial_max_subtrees < 1) throw std::invalid_argument("partial_max_subtrees must be >= 1");
         check_ms(config.ray_ms, "ray_ms");
         check_ms(config.rebuild_ms, "rebuild_ms");
+        check_ms(config.quality_rebuild_ms, "quality_rebuild_ms");
         rebuild_ms_ = config.rebuild_ms;
+        quality_ms_ = config.quality_rebuild_ms;
+        reference_quality_ = config.quality_rebuild.has_value();
         record(mesh.bvh);
     }
 
     // Takes bvh's current state as the reference (update() calls this after every rebuild).
     void record(const BinaryBvh<T>& bvh, ThreadPool* pool = nullptr) {
-        terms_.resize(bvh.nodes.size());
-        cost_ = measure(bvh, terms_, pool);
-        lost_ray_ms_ = 0;
+        std::vector<double> terms(bvh.nodes.size());
+        const double cost = measure(bvh, terms, pool);
+        record(std::move(terms), cost);
+    }
+    // The same with bvh's node terms and cost already measured (`cost` may also be a reference cost other
+    // than the tree's own: a discarded rebuild's).
+    void record(std::vector<double>&& terms, double cost) {
+        terms_ = std::move(terms);
+        cost_ = cost;
+        lost_ray_ms_ = lost_quality_ms_ = 0;
+        frames_ = 0;
     }
 
     // The caller's ray time per frame from now on (ms, >= 0; 0: back to the thresholds). Keeps the reference.
@@ -122,17 +161,54 @@ public:
         check_ms(ray_ms, "ray_ms");
         config_.ray_ms = ray_ms;
     }
-    // Ray-time mode (see the header comment): adds this frame's loss and says whether to rebuild; nullopt when
-    // the thresholds decide (no ray time given, or no rebuild time known yet).
-    [[nodiscard]] std::optional<bool> weigh(double growth, UpdateReport& report) {
-        if (config_.ray_ms <= 0 || rebuild_ms_ <= 0) return std::nullopt;
-        lost_ray_ms_ += config_.ray_ms * std::max(0.0, growth - 1.0);
+    // Ray-time mode (see the header comment): adds this frame's loss for a refitted tree of cost `cost` and
+    // says whether to rebuild, and with which recipe (`rebuild` empty: refit only); by_thresholds when the
+    // thresholds decide instead (no ray time given, or no rebuild time known yet).
+    struct Decision {
+        bool by_thresholds = false;
+        std::optional<Recipe> rebuild;
+    };
+    [[nodiscard]] Decision weigh(double cost, UpdateReport& report) {
+        ++frames_;
+        const double ray = config_.ray_ms;
+        const bool two = config_.quality_rebuild.has_value();
+        if (ray <= 0 || (rebuild_ms_ <= 0 && (!two || quality_ms_ <= 0))) return {true, std::nullopt};
+        // Expected costs of a fresh tree by each recipe (with rho unknown, taken as the reference's).
+        const double r = rho_ > 0 ? rho_ : 1.0;
+        const double fast = reference_quality_ ? cost_ * r : cost_, quality = reference_quality_ ? cost_ : cost_ / r;
+        auto loss = [&](double expected) { return expected > 0 ? ray * std::max(0.0, cost / expected - 1.0) : 0.0; };
+        lost_ray_ms_ += loss(fast);
         report.lost_ray_ms = lost_ray_ms_;
         report.expected_rebuild_ms = rebuild_ms_;
-        return lost_ray_ms_ >= rebuild_ms_;
+        if (!two) return {false, lost_ray_ms_ >= rebuild_ms_ ? std::optional<Recipe>(Recipe::fast) : std::nullopt};
+        lost_quality_ms_ += loss(quality);
+        const bool fast_due = rebuild_ms_ > 0 && lost_ray_ms_ >= rebuild_ms_;
+        const bool quality_due = quality_ms_ > 0 && lost_quality_ms_ >= quality_ms_;
+        if (fast_due) return {false, Recipe::fast};
+        if (!quality_due) return {};
+        report.expected_rebuild_ms = quality_ms_;
+        // What the fast recipe gives is learnt first; the quality one is bought once the fast tree was no better.
+        if (rebuild_ms_ <= 0 || rho_ <= 0) return {false, Recipe::fast};
+        return fast_helps_ ? Decision{} : Decision{false, Recipe::quality};
     }
-    // A full rebuild took this long: what the next one is expected to take.
-    void timed_rebuild(double ms) { rebuild_ms_ = ms; }
+    [[nodiscard]] const BuildRecipe<T>& recipe(Recipe r) const {
+        return r == Recipe::quality ? *config_.quality_rebuild : config_.rebuild;
+    }
+    // A full rebuild with recipe r took `ms` and built a tree of cost `cost`: its time is the next one's
+    // expected time, and with the reference made by the other recipe, the two costs give rho.
+    void timed_rebuild(Recipe r, double ms, double cost) {
+        (r == Recipe::quality ? quality_ms_ : rebuild_ms_) = ms;
+        if (!config_.quality_rebuild || !(cost > 0) || !(cost_ > 0)) return;
+        if (r == Recipe::fast && reference_quality_) rho_ = cost / cost_;
+        if (r == Recipe::quality && !reference_quality_) rho_ = cost_ / cost;
+    }
+    // The tree now recorded was built by r (or, for a discarded rebuild, its cost is r's).
+    void reference_from(Recipe r, bool discarded) {
+        reference_quality_ = r == Recipe::quality;
+        if (r == Recipe::fast) fast_helps_ = !discarded;
+    }
+    // Measured cost of a fast tree over a quality tree (0: not yet measured).
+    [[nodiscard]] double cost_ratio() const { return rho_; }
 
     [[nodiscard]] double build_cost() const { return cost_; }
     [[nodiscard]] const Config& config() const { return config_; }
@@ -176,8 +252,14 @@ private:
     Config config_;
     double cost_ = 0;
     std::vector<double> terms_;
-    double lost_ray_ms_ = 0;  // since the last record()
-    double rebuild_ms_ = 0;   // the last full rebuild's time (or Config::rebuild_ms before one)
+    double lost_ray_ms_ = 0;      // since the last record(), against the fast recipe's expected cost
+    double lost_quality_ms_ = 0;  // ... and against the quality recipe's
+    std::size_t frames_ = 0;      // update() calls since the last record()
+    double rebuild_ms_ = 0;   // the last fast rebuild's time (or Config::rebuild_ms before one)
+    double quality_ms_ = 0;   // the last quality rebuild's time (or Config::quality_rebuild_ms)
+    double rho_ = 0;          // cost of a fast tree over a quality tree (0: not measured)
+    bool reference_quality_ = false;  // the recorded cost is a quality tree's
+    bool fast_helps_ = true;  // no fast rebuild yet, or the last one's tree beat the refitted tree
 };
 
 namespace detail {
@@ -347,10 +429,14 @@ UpdateReport update(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, UpdateP
     const auto t2 = clock::now();
     report.refit_ms = ms(t0, t1);
     report.measure_ms = ms(t1, t2);
+    using Recipe = typename UpdatePolicy<T>::Recipe;
     const auto& config = policy.config();
     const double growth = report.cost_before > 0 ? report.cost_after_refit / report.cost_before : 1.0;
-    if (const std::optional<bool> rebuild = policy.weigh(growth, report)) {
-        if (!*rebuild) return report;
+    const typename UpdatePolicy<T>::Decision decision = policy.weigh(report.cost_after_refit, report);
+    Recipe recipe = Recipe::fast;
+    if (!decision.by_thresholds) {
+        if (!decision.rebuild) return report;
+        recipe = *decision.rebuild;
     } else if (growth <= config.refit_threshold) {
         return report;
     }
@@ -359,15 +445,32 @@ UpdateReport update(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, UpdateP
         report.action = UpdateAction::partial_rebuild;
         // New subtrees: the wide form (refit above with the old topology) is collapsed again.
         refresh_wide(mesh, pool, !mesh.wide.empty());
-    } else {
-        report.action = UpdateAction::full_rebuild;
-        mesh = build_mesh_bvh<T>(tris, config.rebuild, pool);
+        const auto t3 = clock::now();
+        report.rebuild_ms = ms(t2, t3);
+        policy.record(mesh.bvh, pool);
+        report.cost_after = policy.build_cost();
+        report.measure_ms += ms(t3, clock::now());
+        return report;
     }
+    report.action = UpdateAction::full_rebuild;
+    report.rebuilt_with_quality = recipe == Recipe::quality;
+    MeshBvh<T> rebuilt = build_mesh_bvh<T>(tris, policy.recipe(recipe), pool);
     const auto t3 = clock::now();
     report.rebuild_ms = ms(t2, t3);
-    if (report.action == UpdateAction::full_rebuild) policy.timed_rebuild(report.rebuild_ms);
-    policy.record(mesh.bvh, pool);
-    report.cost_after = policy.build_cost();
+    std::vector<double> rebuilt_terms(rebuilt.bvh.nodes.size());
+    report.rebuilt_cost = policy.measure(rebuilt.bvh, rebuilt_terms, pool);
+    policy.timed_rebuild(recipe, report.rebuild_ms, report.rebuilt_cost);
+    if (config.discard_worse_rebuilds && !(report.rebuilt_cost < report.cost_after_refit)) {
+        // The refitted tree stays; a rebuild gives no better here, so its cost is the reference.
+        report.action = UpdateAction::refit;
+        report.rebuild_discarded = true;
+        policy.record(std::move(terms), report.rebuilt_cost);
+    } else {
+        mesh = std::move(rebuilt);
+        policy.record(std::move(rebuilt_terms), report.rebuilt_cost);
+        report.cost_after = report.rebuilt_cost;
+    }
+    policy.reference_from(recipe, report.rebuild_discarded);
     report.measure_ms += ms(t3, clock::now());
     return report;
 }
