@@ -222,8 +222,7 @@ private:
             tree.children(top[t].s, c);
             for (int k = 0; k < 2; ++k) top[t].child[k] = expand(c[k]);
         }
-        std::vector<BinaryNode<T>> scratch;
-        allocate_nodes(scratch, 2 * n);
+        const NodeScratch<BinaryNode<T>> scratch(2 * n);
         parallel_for(pool, 0, front.size(), 1, [&](std::size_t b, std::size_t e) {
             for (std::size_t k = b; k < e; ++k) {
                 FrontItem& f = front[k];
