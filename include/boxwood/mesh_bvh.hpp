@@ -128,7 +128,7 @@ namespace detail {
 // The loop of intersect_each / occluded_each: trace(ray, counters) for every good ray, write(i, ray, result);
 // the first bad ray's index is kept (the smallest, whatever the threads) and thrown after the batch. With
 // `packets`, each chunk is read eight rays at a time and packet(rays, results) tries them as one packet
-// (returning false when they do not make one, and then they go alone).
+// (returning false when they do not make one, and then they go alone); it must refuse any bad ray.
 template <class T, class RayAt, class Trace, class Packet, class Write>
 void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, bool packets, Write& write,
               ThreadPool* pool, const BatchOptions& options, std::span<TraversalCounters> counters) {
@@ -149,18 +149,16 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, 
     parallel_for(pool, 0, count, options.chunk, [&](std::size_t b, std::size_t e) {
         for_each_group(b, e, packets, [&](std::size_t i) {
             Ray<T> rays[packet_width];
-            bool good = true;
-            for (std::size_t k = 0; k < packet_width; ++k) {
-                rays[k] = ray_at(i + k);
-                good = good && !bad_ray(rays[k]);
-            }
+            for (std::size_t k = 0; k < packet_width; ++k) rays[k] = ray_at(i + k);
+            // A packet is only ever made of good rays (make_packet checks them in lanes), so the rays of a
+            // packet need no check of their own (it was a tenth of a camera ray's time); the others are
+            // checked one by one.
             Result results[packet_width];
-            if (good && packet(rays, results)) {
+            if (packet(rays, results)) {
                 for (std::size_t k = 0; k < packet_width; ++k) write(i + k, rays[k], results[k]);
                 return true;
             }
-            // Checked already: only a group with a bad ray checks each again, to find which.
-            for (std::size_t k = 0; k < packet_width; ++k) good ? traced(i + k, rays[k]) : one(i + k, rays[k]);
+            for (std::size_t k = 0; k < packet_width; ++k) one(i + k, rays[k]);
             return false;
         }, [&](std::size_t i) { one(i, ray_at(i)); });
     }, options.threads);

@@ -277,7 +277,18 @@ public:
                 nrm[3 * i] = g.x, nrm[3 * i + 1] = g.y, nrm[3 * i + 2] = g.z;
             }
         };
-        with_rays(rays, [&](const auto& ray_at) { intersect_each<T>(mesh, n, ray_at, write, lease.get(), options, c); });
+        // Without points or normals, a write small enough to be inlined into the loop (the general one was a
+        // call per ray: 5% of a camera batch's time).
+        auto write_hit = [t_out, u_out, v_out, prim_out](std::size_t i, const Ray<T>&, const Hit<T>& h) {
+            t_out[i] = h.t;
+            prim_out[i] = h.found() ? std::int32_t(h.prim) : -1;
+            u_out[i] = h.u;
+            v_out[i] = h.v;
+        };
+        with_rays(rays, [&](const auto& ray_at) {
+            if (pts || nrm) intersect_each<T>(mesh, n, ray_at, write, lease.get(), options, c);
+            else intersect_each<T>(mesh, n, ray_at, write_hit, lease.get(), options, c);
+        });
     }
 
     void occluded(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin, const AnyArray& tmax,
@@ -454,7 +465,18 @@ public:
                     {b[0], b[1], b[2]}, *reinterpret_cast<const float*>(hi + std::int64_t(i) * shi)};
         }
     };
-    // Calls f(ray_at) with FloatRays where they apply and the general RayViews otherwise.
+    // The commonest case of all: C-contiguous (n, 3) float32 origins and directions and scalar tmin and tmax.
+    // Read at a fixed stride, it costs a camera ray a few ns less than FloatRays' strided reads.
+    struct PackedFloatRays {
+        const float *o, *d;
+        float lo, hi;
+        Ray<T> operator()(std::size_t i) const {
+            const float* a = o + 3 * i;
+            const float* b = d + 3 * i;
+            return {{a[0], a[1], a[2]}, lo, {b[0], b[1], b[2]}, hi};
+        }
+    };
+    // Calls f(ray_at) with PackedFloatRays or FloatRays where they apply and the general RayViews otherwise.
     template <class F>
     static void with_rays(const RayViews& r, F&& f) {
         if constexpr (std::is_same_v<T, float>) {
@@ -467,6 +489,9 @@ public:
                 const std::uint8_t* hi = r.hi.data;
                 if (r.lo.f64) lo_value = r.lo(0), lo = reinterpret_cast<const std::uint8_t*>(&lo_value);
                 if (r.hi.f64) hi_value = r.hi(0), hi = reinterpret_cast<const std::uint8_t*>(&hi_value);
+                if (r.o.s0 == 12 && r.d.s0 == 12 && r.lo.s0 == 0 && r.hi.s0 == 0)
+                    return f(PackedFloatRays{reinterpret_cast<const float*>(r.o.data), reinterpret_cast<const float*>(r.d.data),
+                                             *reinterpret_cast<const float*>(lo), *reinterpret_cast<const float*>(hi)});
                 return f(FloatRays{r.o.data, r.d.data, lo, hi, r.o.s0, r.d.s0, r.lo.s0, r.hi.s0});
             }
         }

@@ -4,6 +4,8 @@
 // with packets on and off.
 #include <gtest/gtest.h>
 
+#include <functional>
+
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -283,21 +285,35 @@ TEST_F(PacketTest, BatchesGiveTheSameResultsWithPacketsOnAndOff) {
         }
         EXPECT_GT(found, rays.size() / 4);
     }
-    // A bad ray in a group of camera rays: still named, and the others are all written.
-    std::vector<Ray<float>> bad(rays.begin(), rays.begin() + 64);
-    bad[21].dir.y = std::nanf("");
-    std::vector<Hit<float>> got(bad.size());
-    std::vector<int> written(bad.size(), 0);
-    try {
-        intersect_each(mesh, bad.size(), [&](std::size_t i) { return bad[i]; },
-                       [&](std::size_t i, const Ray<float>&, const Hit<float>& h) { got[i] = h, ++written[i]; }, &pool);
-        FAIL() << "no error for a NaN direction";
-    } catch (const InputError& e) {
-        EXPECT_EQ(e.index(), 21u);
-    }
-    for (std::size_t i = 0; i < bad.size(); ++i) {
-        EXPECT_EQ(written[i], i == 21 ? 0 : 1) << "ray " << i;
-        if (i != 21) expect_same_hit(mesh, tris, bad[i], got[i], intersect(mesh.wide, bad[i]), i);
+    // A bad ray in a group of camera rays (the packet is what checks those rays): still named, and the others
+    // are all written. Each kind of bad ray.
+    const auto nan = std::nanf("");
+    const std::function<void(Ray<float>&)> kinds[] = {
+        [&](Ray<float>& r) { r.dir.y = nan; }, [&](Ray<float>& r) { r.org.x = inf; },
+        [&](Ray<float>& r) { r.org.z = nan; }, [&](Ray<float>& r) { r.dir.z = -inf; },
+        [&](Ray<float>& r) { r.dir = {0, 0, 0}; }, [&](Ray<float>& r) { r.tmin = nan; },
+        [&](Ray<float>& r) { r.tmax = nan; }};
+    for (std::size_t kind = 0; kind < std::size(kinds); ++kind) {
+        std::vector<Ray<float>> bad(rays.begin(), rays.begin() + 64);
+        kinds[kind](bad[21]);
+        std::vector<Hit<float>> got(bad.size());
+        std::vector<int> written(bad.size(), 0);
+        try {
+            intersect_each(mesh, bad.size(), [&](std::size_t i) { return bad[i]; },
+                           [&](std::size_t i, const Ray<float>&, const Hit<float>& h) { got[i] = h, ++written[i]; }, &pool);
+            ADD_FAILURE() << "no error for bad ray kind " << kind;
+        } catch (const InputError& e) {
+            EXPECT_EQ(e.index(), 21u) << kind;
+        }
+        std::vector<int> occluded_written(bad.size(), 0);
+        EXPECT_THROW(occluded_each(mesh, bad.size(), [&](std::size_t i) { return bad[i]; },
+                                   [&](std::size_t i, const Ray<float>&, bool) { ++occluded_written[i]; }, &pool),
+                     InputError) << kind;
+        for (std::size_t i = 0; i < bad.size(); ++i) {
+            EXPECT_EQ(written[i], i == 21 ? 0 : 1) << "ray " << i << " kind " << kind;
+            EXPECT_EQ(occluded_written[i], i == 21 ? 0 : 1) << "ray " << i << " kind " << kind;
+            if (i != 21) expect_same_hit(mesh, tris, bad[i], got[i], intersect(mesh.wide, bad[i]), i);
+        }
     }
 }
 
