@@ -239,6 +239,34 @@ def test_float64_and_strided_inputs_are_read_in_place():
     np.testing.assert_allclose(h.t[agree], base.t[agree], rtol=1e-5)
 
 
+@pytest.mark.parametrize("n", [64, 67, 8, 9])
+def test_packed_strided_and_float64_rays_give_the_same_hits(n):
+    # Coherent rays (packets), through each of the binding's ray readers: contiguous float32 rows with scalar
+    # tmin and tmax (read at a fixed stride), a strided float32 view and float32 interval arrays (byte strides),
+    # float64 copies (the general reader); counts that end on a whole group of eight and past one.
+    V, F = GENERATED["terrain"]()
+    bvh = boxwood.BVH(V, F)
+    lo, hi = V.min(0), V.max(0)
+    grid = np.stack(np.meshgrid(np.linspace(0.1, 0.9, 16), np.linspace(0.1, 0.9, 16)), -1).reshape(-1, 2)
+    grid = grid[np.linspace(0, len(grid) - 1, n).round().astype(int)]
+    o = np.zeros((len(grid), 3), np.float32)
+    o[:, :2] = lo[:2] + grid * (hi[:2] - lo[:2])
+    o[:, 2] = hi[2] + 1.0
+    d = np.tile(np.array([0.01, -0.02, -1.0], np.float32), (len(grid), 1))
+    packed = bvh.intersect(o, d, tmin=0.25, tmax=50.0)
+    twice = np.repeat(o, 2, axis=0)[::2], np.repeat(d, 2, axis=0)[::2]  # float32, row stride 24 bytes
+    strided = bvh.intersect(*twice, tmin=0.25, tmax=50.0)
+    f64 = bvh.intersect(o.astype(np.float64), d.astype(np.float64), tmin=0.25, tmax=50.0)
+    arrays = bvh.intersect(o, d, tmin=np.full(len(o), 0.25, np.float32), tmax=np.full(len(o), 50.0, np.float32))
+    assert (packed.prim_id >= 0).any()
+    for other in (strided, f64, arrays):
+        assert np.array_equal(packed.prim_id, other.prim_id) and np.array_equal(packed.t, other.t)
+        assert np.array_equal(packed.u, other.u) and np.array_equal(packed.v, other.v)
+    near = bvh.intersect(o, d, tmin=0.25, tmax=0.5)  # tmax is read: nothing within half a unit
+    assert (near.prim_id == -1).all()
+    assert np.array_equal(bvh.occluded(o, d, tmin=0.25, tmax=50.0), packed.prim_id >= 0)
+
+
 def test_zero_area_triangles_are_accepted_and_never_hit():
     V = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 1, 0], [5, 5, 5]], np.float32)
     F = np.array([[0, 1, 2], [0, 0, 3], [4, 4, 4], [0, 1, 3]], np.int32)  # collinear, repeated, point, real
