@@ -578,8 +578,8 @@ def _cost(value: float | None, digits: int = 2) -> str:
 
 
 def _rebuild_label(record: dict) -> str | None:
-    """For a policy frame that ran a full rebuild: its builder ("own" / "fast"), or "fast discarded" (own
-    discarded) when its tree was worse than the refitted one; None otherwise."""
+    """For a policy frame that ran a full rebuild: its builder, "own" or "fast", with " discarded" after it
+    when its tree was worse than the refitted one; None otherwise."""
     report = record.get("update_report") or {}
     with_ = report.get("rebuilt_with")
     if with_ is None:

@@ -541,11 +541,10 @@ class BVH:
         It may change from call to call without resetting the reference.
 
         ``rebuild`` picks the full rebuilds' builder. ``"fast"``: always the fast preset (LBVH + leaf collapse).
-        ``"auto"`` (default): with ``ray_ms``, the builder this tree was built with is weighed against the fast
-        one: each is bought once the ray time lost against the tree it would give reaches its build time (the
-        fast one's tree quality is learnt from its first rebuild, which is tried first), and the slower one is
-        chosen instead of the fast one when its better trees repay the difference over a period as long as the
-        last. A twisting mesh first built with binned SAH is then rebuilt with binned SAH (a fast tree would be
+        ``"auto"`` (default): with ``ray_ms``, the builder this tree was built with is a second choice: each is
+        bought once the ray time lost against the tree it would give reaches its build time, the fast one first,
+        and the tree's own builder only while the last fast rebuild came out no better than the refitted tree
+        (docs/python/dynamic.md). A twisting mesh first built with binned SAH is then rebuilt with binned SAH (a fast tree would be
         worse than the refitted one), an explosion with the fast builder. Without ``ray_ms`` both settings use
         the fast preset. Either way, a full rebuild whose tree has a higher SAH cost than the refitted tree is
         discarded (the refitted tree stays, ``action`` is ``"refit"`` and ``rebuild_discarded`` True), and its

@@ -227,9 +227,8 @@ public:
         d["rebuilt_primitives"] = report.rebuilt_primitives;
         d["lost_ray_ms"] = report.lost_ray_ms;
         d["expected_rebuild_ms"] = report.expected_rebuild_ms;
-        d["rebuilt_with"] = report.rebuild_ms > 0 && report.action != UpdateAction::partial_rebuild
-                                ? nb::cast(report.rebuilt_with_quality ? "own" : "fast")
-                                : nb::none();
+        const bool full = report.action == UpdateAction::full_rebuild || report.rebuild_discarded;
+        d["rebuilt_with"] = full ? nb::cast(report.rebuilt_with_quality ? "own" : "fast") : nb::none();
         d["rebuild_discarded"] = report.rebuild_discarded;
         d["rebuilt_cost"] = report.rebuilt_cost;
         return d;
@@ -258,11 +257,16 @@ public:
         // camera rays that mostly miss, those copies and a separate checking pass are a visible share).
         T *const t_out = t.data(), *const u_out = u.data(), *const v_out = v.data();
         std::int32_t* const prim_out = prim.data();
-        auto write = [&](std::size_t i, const Ray<T>& ray, const Hit<T>& h) {
+        // Without points or normals, this write alone: small enough to be inlined into the loop (the general
+        // one below was a call per ray, 5% of a camera batch's time).
+        auto write_hit = [t_out, u_out, v_out, prim_out](std::size_t i, const Ray<T>&, const Hit<T>& h) {
             t_out[i] = h.t;
             prim_out[i] = h.found() ? std::int32_t(h.prim) : -1;
             u_out[i] = h.u;
             v_out[i] = h.v;
+        };
+        auto write = [&](std::size_t i, const Ray<T>& ray, const Hit<T>& h) {
+            write_hit(i, ray, h);
             if (pts) {
                 const Vec3<T> p = h.found() ? ray.org + ray.dir * h.t : Vec3<T>{nan};
                 pts[3 * i] = p.x, pts[3 * i + 1] = p.y, pts[3 * i + 2] = p.z;
@@ -276,14 +280,6 @@ public:
                 }
                 nrm[3 * i] = g.x, nrm[3 * i + 1] = g.y, nrm[3 * i + 2] = g.z;
             }
-        };
-        // Without points or normals, a write small enough to be inlined into the loop (the general one was a
-        // call per ray: 5% of a camera batch's time).
-        auto write_hit = [t_out, u_out, v_out, prim_out](std::size_t i, const Ray<T>&, const Hit<T>& h) {
-            t_out[i] = h.t;
-            prim_out[i] = h.found() ? std::int32_t(h.prim) : -1;
-            u_out[i] = h.u;
-            v_out[i] = h.v;
         };
         with_rays(rays, [&](const auto& ray_at) {
             if (pts || nrm) intersect_each<T>(mesh, n, ray_at, write, lease.get(), options, c);

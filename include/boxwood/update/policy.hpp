@@ -143,9 +143,9 @@ public:
 
     // Takes bvh's current state as the reference (update() calls this after every rebuild).
     void record(const BinaryBvh<T>& bvh, ThreadPool* pool = nullptr) {
-        std::vector<double> terms(bvh.nodes.size());
-        const double cost = measure(bvh, terms, pool);
-        record(std::move(terms), cost);
+        terms_.resize(bvh.nodes.size());
+        cost_ = measure(bvh, terms_, pool);
+        lost_ray_ms_ = lost_quality_ms_ = 0;
     }
     // The same with bvh's node terms and cost already measured (`cost` may also be a reference cost other
     // than the tree's own: a discarded rebuild's).
@@ -153,7 +153,6 @@ public:
         terms_ = std::move(terms);
         cost_ = cost;
         lost_ray_ms_ = lost_quality_ms_ = 0;
-        frames_ = 0;
     }
 
     // The caller's ray time per frame from now on (ms, >= 0; 0: back to the thresholds). Keeps the reference.
@@ -169,7 +168,6 @@ public:
         std::optional<Recipe> rebuild;
     };
     [[nodiscard]] Decision weigh(double cost, UpdateReport& report) {
-        ++frames_;
         const double ray = config_.ray_ms;
         const bool two = config_.quality_rebuild.has_value();
         if (ray <= 0 || (rebuild_ms_ <= 0 && (!two || quality_ms_ <= 0))) return {true, std::nullopt};
@@ -254,7 +252,6 @@ private:
     std::vector<double> terms_;
     double lost_ray_ms_ = 0;      // since the last record(), against the fast recipe's expected cost
     double lost_quality_ms_ = 0;  // ... and against the quality recipe's
-    std::size_t frames_ = 0;      // update() calls since the last record()
     double rebuild_ms_ = 0;   // the last fast rebuild's time (or Config::rebuild_ms before one)
     double quality_ms_ = 0;   // the last quality rebuild's time (or Config::quality_rebuild_ms)
     double rho_ = 0;          // cost of a fast tree over a quality tree (0: not measured)
@@ -441,36 +438,38 @@ UpdateReport update(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, UpdateP
         return report;
     }
 
-    if (growth < config.rebuild_threshold && detail::partial_rebuild(mesh, tris, policy, terms, report, pool)) {
+    const bool partial =
+        growth < config.rebuild_threshold && detail::partial_rebuild(mesh, tris, policy, terms, report, pool);
+    MeshBvh<T> rebuilt;
+    if (partial) {
         report.action = UpdateAction::partial_rebuild;
         // New subtrees: the wide form (refit above with the old topology) is collapsed again.
         refresh_wide(mesh, pool, !mesh.wide.empty());
-        const auto t3 = clock::now();
-        report.rebuild_ms = ms(t2, t3);
-        policy.record(mesh.bvh, pool);
-        report.cost_after = policy.build_cost();
-        report.measure_ms += ms(t3, clock::now());
-        return report;
+    } else {
+        report.action = UpdateAction::full_rebuild;
+        report.rebuilt_with_quality = recipe == Recipe::quality;
+        rebuilt = build_mesh_bvh<T>(tris, policy.recipe(recipe), pool);
     }
-    report.action = UpdateAction::full_rebuild;
-    report.rebuilt_with_quality = recipe == Recipe::quality;
-    MeshBvh<T> rebuilt = build_mesh_bvh<T>(tris, policy.recipe(recipe), pool);
     const auto t3 = clock::now();
     report.rebuild_ms = ms(t2, t3);
-    std::vector<double> rebuilt_terms(rebuilt.bvh.nodes.size());
-    report.rebuilt_cost = policy.measure(rebuilt.bvh, rebuilt_terms, pool);
-    policy.timed_rebuild(recipe, report.rebuild_ms, report.rebuilt_cost);
-    if (config.discard_worse_rebuilds && !(report.rebuilt_cost < report.cost_after_refit)) {
-        // The refitted tree stays; a rebuild gives no better here, so its cost is the reference.
-        report.action = UpdateAction::refit;
-        report.rebuild_discarded = true;
-        policy.record(std::move(terms), report.rebuilt_cost);
+    if (partial) {
+        policy.record(mesh.bvh, pool);
     } else {
-        mesh = std::move(rebuilt);
-        policy.record(std::move(rebuilt_terms), report.rebuilt_cost);
-        report.cost_after = report.rebuilt_cost;
+        std::vector<double> rebuilt_terms(rebuilt.bvh.nodes.size());
+        report.rebuilt_cost = policy.measure(rebuilt.bvh, rebuilt_terms, pool);
+        policy.timed_rebuild(recipe, report.rebuild_ms, report.rebuilt_cost);
+        if (config.discard_worse_rebuilds && !(report.rebuilt_cost < report.cost_after_refit)) {
+            // The refitted tree stays; a rebuild gives no better here, so its cost is the reference.
+            report.action = UpdateAction::refit;
+            report.rebuild_discarded = true;
+            policy.record(std::move(terms), report.rebuilt_cost);
+        } else {
+            mesh = std::move(rebuilt);
+            policy.record(std::move(rebuilt_terms), report.rebuilt_cost);
+        }
+        policy.reference_from(recipe, report.rebuild_discarded);
     }
-    policy.reference_from(recipe, report.rebuild_discarded);
+    if (!report.rebuild_discarded) report.cost_after = policy.build_cost();
     report.measure_ms += ms(t3, clock::now());
     return report;
 }
