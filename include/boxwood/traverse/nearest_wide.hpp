@@ -43,21 +43,22 @@ struct NearestEntry {
 // Each inner node pushes at most 7 entries and the path holds at most max_tree_depth + 1 nodes.
 inline constexpr std::size_t nearest_stack_size = 7 * (max_tree_depth + 1);
 
-// The lanes of `mask` (bit l: child l within reach) in the order they are to be visited: the nearest child
-// is returned, the others pushed farthest first.
+// The lanes of `mask` (bit l: child l within reach, at least two): the nearest child is returned, the
+// others are pushed in lane order. Not sorted further: the batches start each search from a bound close
+// to the answer, and then every box within reach is visited whatever the order (sorting them was an
+// eighth of the query time).
 inline std::uint32_t push_children(const WideNode<8>& node, unsigned mask, const float* d2, NearestEntry* stack,
                                    std::size_t& size) {
-    NearestEntry sorted[8];
-    std::size_t k = 0;
-    for (; mask; mask &= mask - 1) {
-        const unsigned l = unsigned(__builtin_ctz(mask));
-        const NearestEntry e{node.child[l], d2[l]};
-        std::size_t j = k++;
-        for (; j > 0 && sorted[j - 1].d2 < e.d2; --j) sorted[j] = sorted[j - 1];
-        sorted[j] = e;
+    unsigned best = unsigned(__builtin_ctz(mask));
+    for (unsigned m = mask & (mask - 1); m; m &= m - 1) {
+        const unsigned l = unsigned(__builtin_ctz(m));
+        best = d2[l] < d2[best] ? l : best;
     }
-    for (std::size_t j = 0; j + 1 < k; ++j) stack[size++] = sorted[j];
-    return sorted[k - 1].word;
+    for (unsigned m = mask & ~(1u << best); m; m &= m - 1) {
+        const unsigned l = unsigned(__builtin_ctz(m));
+        stack[size++] = NearestEntry{node.child[l], d2[l]};
+    }
+    return node.child[best];
 }
 
 // Lanes of a node holding a child.
