@@ -5,8 +5,9 @@
 The C++ side (bench/python_overhead.cpp, compiled here with the Python extension's flags into a shared library
 loaded with ctypes) builds the default recipe's tree over the same arrays and traces the same rays, packed as
 C++ Ray structs, with `intersect_each` writing t and prim (the embree_bench harness's batch call) and with
-`intersect_batch` writing whole Hits. Before anything is timed, both give bvh.intersect's t and prim_id on
-every ray. Each repeat times the three calls back to back in a rotating order, so that the machine's load
+`intersect_batch` writing whole Hits, both into arrays allocated once; bvh.intersect is timed returning new
+arrays and with ``out=`` writing into one Hits kept from call to call (the C++ calls' way). Before anything is timed, both give bvh.intersect's t and prim_id on
+every ray. Each repeat times the four calls back to back in a rotating order, so that the machine's load
 drifts over all of them alike (bench/embree_compare.py --python times the C++ side in another process, at
 another moment); the medians and the ratios of medians are printed.
 """
@@ -84,6 +85,11 @@ def measure(lib: ctypes.CDLL, name: str, vertices: np.ndarray, faces: np.ndarray
                 bvh.intersect(origins, directions, threads=threads)
 
             reference = bvh.intersect(origins, directions)
+            reused = bvh.intersect(origins, directions)
+
+            def python_out(threads: int) -> None:
+                bvh.intersect(origins, directions, threads=threads, out=reused)
+
             each(2)
             batch(2)
             miss = reference.prim_id < 0
@@ -93,13 +99,13 @@ def measure(lib: ctypes.CDLL, name: str, vertices: np.ndarray, faces: np.ndarray
                 if not (np.array_equal(got, reference.prim_id) and np.array_equal(got_t[~miss], reference.t[~miss])):
                     raise RuntimeError(f"{name} {workload}: C++ {label} and bvh.intersect disagree")
             for threads in (1, 2):
-                calls = {"python": python, "each": each, "batch": batch}
+                calls = {"python": python, "python_out": python_out, "each": each, "batch": batch}
                 times: dict[str, list[float]] = {k: [] for k in calls}
                 for k in calls.values():
                     k(threads)  # warm-up
                 order = list(calls)
                 for r in range(repeats):
-                    for key in order[r % 3:] + order[:r % 3]:
+                    for key in order[r % len(order):] + order[:r % len(order)]:
                         start = time.perf_counter()
                         calls[key](threads)
                         times[key].append(time.perf_counter() - start)
@@ -108,7 +114,10 @@ def measure(lib: ctypes.CDLL, name: str, vertices: np.ndarray, faces: np.ndarray
                              "each_mrays": n / med["each"] / 1e6, "batch_mrays": n / med["batch"] / 1e6,
                              "python_mrays": n / med["python"] / 1e6,
                              "python_over_each": med["each"] / med["python"],
-                             "python_over_batch": med["batch"] / med["python"]})
+                             "python_over_batch": med["batch"] / med["python"],
+                             "python_out_mrays": n / med["python_out"] / 1e6,
+                             "python_out_over_each": med["each"] / med["python_out"],
+                             "python_out_over_batch": med["batch"] / med["python_out"]})
     finally:
         lib.bw_free(handle)
     return rows
@@ -129,12 +138,12 @@ def main(argv: list[str] | None = None) -> int:
             rows += measure(lib, name, vertices, faces, args.repeats, args.width, args.height)
     print(f"Python call overhead, median of {args.repeats} interleaved runs, Mrays/s (closest hit)\n")
     print("| mesh | workload | rays | threads | C++ intersect_each | C++ intersect_batch | Python bvh.intersect "
-          "| Python / each | Python / batch |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+          "| Python, out= | Python / each | Python / batch | out= / batch |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['mesh']} | {r['workload']} | {r['rays']} | {r['threads']} | {r['each_mrays']:.2f} | "
-              f"{r['batch_mrays']:.2f} | {r['python_mrays']:.2f} | {r['python_over_each']:.2f} | "
-              f"{r['python_over_batch']:.2f} |")
+              f"{r['batch_mrays']:.2f} | {r['python_mrays']:.2f} | {r['python_out_mrays']:.2f} | "
+              f"{r['python_over_each']:.2f} | {r['python_over_batch']:.2f} | {r['python_out_over_batch']:.2f} |")
     return 0
 
 

@@ -4,6 +4,7 @@
 // there (the default for float) and the binary tree otherwise; the other queries (closest point, overlap,
 // collision...) read the binary tree.
 #include <atomic>
+#include <concepts>
 #include <cstddef>
 #include <span>
 #include <stdexcept>
@@ -127,8 +128,8 @@ void occluded_batch(const MeshBvh<T>& mesh, std::span<const Ray<T>> rays, std::s
 namespace detail {
 // The loop of intersect_each / occluded_each: trace(ray, counters) for every good ray, write(i, ray, result);
 // the first bad ray's index is kept (the smallest, whatever the threads) and thrown after the batch. With
-// `packets`, each chunk is read eight rays at a time and packet(rays, results) tries them as one packet
-// (returning false when they do not make one, and then they go alone); it must refuse any bad ray.
+// `packets`, each chunk is taken eight rays at a time and packet(i, results) tries rays [i, i + 8) as one
+// packet (returning false when they do not make one, and then they go alone); it must refuse any bad ray.
 template <class T, class RayAt, class Trace, class Packet, class Write>
 void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, bool packets, Write& write,
               ThreadPool* pool, const BatchOptions& options, std::span<TraversalCounters> counters) {
@@ -148,17 +149,15 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, 
     };
     parallel_for(pool, 0, count, options.chunk, [&](std::size_t b, std::size_t e) {
         for_each_group(b, e, packets, [&](std::size_t i) {
-            Ray<T> rays[packet_width];
-            for (std::size_t k = 0; k < packet_width; ++k) rays[k] = ray_at(i + k);
             // A packet is only ever made of good rays (make_packet checks them in lanes), so the rays of a
             // packet need no check of their own (it was a tenth of a camera ray's time); the others are
             // checked one by one.
             Result results[packet_width];
-            if (packet(rays, results)) {
-                for (std::size_t k = 0; k < packet_width; ++k) write(i + k, rays[k], results[k]);
+            if (packet(i, results)) {
+                for (std::size_t k = 0; k < packet_width; ++k) write(i + k, ray_at(i + k), results[k]);
                 return true;
             }
-            for (std::size_t k = 0; k < packet_width; ++k) one(i + k, rays[k]);
+            for (std::size_t k = 0; k < packet_width; ++k) one(i + k, ray_at(i + k));
             return false;
         }, [&](std::size_t i) { one(i, ray_at(i)); });
     }, options.threads);
@@ -185,9 +184,16 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
                     if constexpr (AnyHit) return any;
                     else return hit;
                 },
-                [&](const Ray<T>* rays, Result* results) {
+                [&](std::size_t i, Result* results) {
                     RayPacket p;
-                    if (!make_packet(rays, spread, p)) return false;
+                    if constexpr (requires { { ray_at.make_packet(i, spread, p) } -> std::same_as<bool>; }) {
+                        // The reader makes the packet from its own arrays.
+                        if (!ray_at.make_packet(i, spread, p)) return false;
+                    } else {
+                        Ray<T> rays[packet_width];
+                        for (std::size_t k = 0; k < packet_width; ++k) rays[k] = ray_at(i + k);
+                        if (!make_packet(rays, spread, p)) return false;
+                    }
                     if constexpr (AnyHit) occluded_packet(nodes, blocks, p, results);
                     else intersect_packet(nodes, blocks, p, results);
                     return true;
@@ -202,13 +208,15 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
             if constexpr (AnyHit) return occluded(mesh.bvh, tris, ray, c);
             else return intersect(mesh.bvh, tris, ray, c);
         },
-        [](const Ray<T>*, auto*) { return false; }, false, write, pool, options, counters);
+        [](std::size_t, auto*) { return false; }, false, write, pool, options, counters);
 }
 }  // namespace detail
 
 // The batch form for rays that live in the caller's own arrays: ray_at(i) returns ray i (a Ray<T>), and
 // write(i, ray, hit) takes its closest hit, for i in [0, count), spread over the pool, with no gathered copy
-// of the rays or the hits and the kernel chosen once per batch. Each ray is checked as it is read (as
+// of the rays or the hits and the kernel chosen once per batch. A reader whose rays sit in (n, 3) float
+// arrays may also offer `bool make_packet(i, spread, RayPacket&) const` (make_packet_xyz over its arrays),
+// which the packet path then uses instead of copying rays [i, i + 8) first. Each ray is checked as it is read (as
 // check_rays does, input.hpp): a bad ray is neither traced nor written, and after the batch InputError names
 // the first one (the others are all written). write is called concurrently, for different i.
 template <class T, class RayAt, class Write>

@@ -471,6 +471,12 @@ public:
             const float* b = d + 3 * i;
             return {{a[0], a[1], a[2]}, lo, {b[0], b[1], b[2]}, hi};
         }
+        // Rays [i, i + 8) as one packet straight from the arrays (intersect_each's optional reader call).
+        bool make_packet(std::size_t i, float spread, RayPacket& p) const
+            requires std::is_same_v<T, float>
+        {
+            return boxwood::make_packet_xyz(o + 3 * i, d + 3 * i, lo, hi, spread, p);
+        }
     };
     // Calls f(ray_at) with PackedFloatRays or FloatRays where they apply and the general RayViews otherwise.
     template <class F>

@@ -176,6 +176,111 @@ TEST_F(PacketTest, MakePacketTakesCoherentRaysOnly) {
     EXPECT_EQ(made, 0u);
 }
 
+// make_packet_xyz reads eight rays from (n, 3) arrays: it accepts exactly the groups make_packet accepts and
+// fills the same packet, bit for bit; and intersect_each over a reader that offers it gives the same hits
+// as over one that does not, bad rays inside a group included.
+TEST_F(PacketTest, PacketsFromXyzArraysEqualPacketsFromRays) {
+    std::vector<std::vector<Ray<float>>> groups;
+    const std::vector<Ray<float>> cam = camera_rays({0, 0, -10}, {0, 0, 0}, 1024, 2, 0.8f);
+    for (std::size_t i = 0; i + packet_width <= cam.size(); i += packet_width)
+        groups.emplace_back(cam.begin() + std::ptrdiff_t(i), cam.begin() + std::ptrdiff_t(i + packet_width));
+    for (const V d : {V{1, 2, 3}, V{-1, 2, 3}, V{1, -2, 3}, V{1, 2, -3}, V{-3, -2, -1}, V{2, -3, 1}, V{-1, 1.001f, -1}}) {
+        std::vector<Ray<float>> r(packet_width);
+        for (std::size_t k = 0; k < packet_width; ++k) r[k] = {{1, 2, 3 + 0.001f * float(k)}, 0.0f, d + V{1, 1, 1} * (0.001f * float(k)), inf};
+        groups.push_back(r);
+    }
+    const float nan = std::nanf("");
+    const std::function<void(Ray<float>&)> changes[] = {
+        [](Ray<float>& r) { r.dir.x = -r.dir.x + (r.dir.x == 0 ? -1e-3f : 0.0f); }, [](Ray<float>& r) { r.dir.y = 0.0f; },
+        [](Ray<float>& r) { r.org.x += 0.02f; }, [](Ray<float>& r) { r.org.z = inf; }, [&](Ray<float>& r) { r.dir.z = nan; },
+        [&](Ray<float>& r) { r.org.y = nan; }, [](Ray<float>& r) { r.dir = {0, 0, 0}; }};
+    for (const auto& change : changes)
+        for (std::size_t lane : {0u, 3u, 7u}) {
+            std::vector<Ray<float>> r = groups[5];
+            change(r[lane]);
+            groups.push_back(r);
+        }
+    std::mt19937 rng(4);
+    std::normal_distribution<float> g;
+    for (int t = 0; t < 20; ++t) {
+        std::vector<Ray<float>> r(packet_width);
+        for (auto& ray : r) ray = {{0, 0, 0}, 0.0f, {g(rng), g(rng), g(rng)}, inf};
+        groups.push_back(r);
+    }
+    std::size_t accepted = 0;
+    for (const float tmin : {0.0f, 0.25f})
+        for (const float tmax : {inf, 30.0f})
+            for (std::size_t n = 0; n < groups.size(); ++n) {
+                std::vector<Ray<float>> r = groups[n];
+                float o[3 * packet_width], d[3 * packet_width];
+                for (std::size_t k = 0; k < packet_width; ++k) {
+                    r[k].tmin = tmin, r[k].tmax = tmax;
+                    for (std::size_t a = 0; a < 3; ++a) o[3 * k + a] = r[k].org[a], d[3 * k + a] = r[k].dir[a];
+                }
+                for (const float spread : {0.0f, 0.01f}) {
+                    RayPacket p, q;
+                    std::memset(static_cast<void*>(&p), 0, sizeof p);
+                    std::memset(static_cast<void*>(&q), 0, sizeof q);
+                    const bool made = make_packet(r.data(), spread, p);
+                    ASSERT_EQ(make_packet_xyz(o, d, tmin, tmax, spread, q), made) << "group " << n;
+                    if (made) {
+                        EXPECT_EQ(std::memcmp(&p, &q, sizeof p), 0) << "group " << n;
+                    }
+                    accepted += made;
+                }
+            }
+    EXPECT_GT(accepted, groups.size());
+
+    const auto tris = spheres_and_soup(6);
+    const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+    std::vector<Ray<float>> rays = camera_rays({0, 0, -18}, {0, 0, 0}, 128, 24, 0.7f);
+    for (int i = 0; i < 203; ++i) rays.push_back({{g(rng) * 5, g(rng) * 5, g(rng) * 5}, 0.0f, {g(rng), g(rng), g(rng)}, inf});
+    rays[45].dir.y = nan;
+    rays[300].org.x = inf;
+    std::vector<float> o(3 * rays.size()), d(3 * rays.size());
+    for (std::size_t i = 0; i < rays.size(); ++i)
+        for (std::size_t a = 0; a < 3; ++a) o[3 * i + a] = rays[i].org[a], d[3 * i + a] = rays[i].dir[a];
+    struct Plain {
+        const float *o, *d;
+        Ray<float> operator()(std::size_t i) const {
+            return {{o[3 * i], o[3 * i + 1], o[3 * i + 2]}, 0.0f, {d[3 * i], d[3 * i + 1], d[3 * i + 2]}, inf};
+        }
+    };
+    struct Packing : Plain {
+        bool make_packet(std::size_t i, float spread, RayPacket& p) const {
+            return make_packet_xyz(o + 3 * i, d + 3 * i, 0.0f, inf, spread, p);
+        }
+    };
+    ThreadPool pool(2);
+    for (std::size_t threads : {1u, 2u}) {
+        std::vector<Hit<float>> a(rays.size()), b(rays.size());
+        std::size_t bad_a = 0, bad_b = 0;
+        try {
+            intersect_each(mesh, rays.size(), Plain{o.data(), d.data()},
+                           [&](std::size_t i, const Ray<float>&, const Hit<float>& h) { a[i] = h; }, &pool, {.threads = threads});
+        } catch (const InputError& e) {
+            bad_a = e.index();
+        }
+        try {
+            intersect_each(mesh, rays.size(), Packing{{o.data(), d.data()}},
+                           [&](std::size_t i, const Ray<float>&, const Hit<float>& h) { b[i] = h; }, &pool, {.threads = threads});
+        } catch (const InputError& e) {
+            bad_b = e.index();
+        }
+        EXPECT_EQ(bad_a, 45u);
+        EXPECT_EQ(bad_b, 45u);
+        std::size_t found = 0;
+        for (std::size_t i = 0; i < rays.size(); ++i) {
+            if (i == 45 || i == 300) continue;
+            expect_same_hit(mesh, tris, rays[i], a[i], b[i], i);
+            EXPECT_TRUE(same_bits(a[i].t, b[i].t) && a[i].prim == b[i].prim) << "ray " << i;
+            found += b[i].found();
+            if (HasFailure()) return;
+        }
+        EXPECT_GT(found, rays.size() / 4);
+    }
+}
+
 TEST_F(PacketTest, CameraRaysEqualSingleRaysOnGeneratedScenes) {
     for (std::uint32_t seed : {1u, 2u}) {
         const auto tris = spheres_and_soup(seed);

@@ -23,7 +23,7 @@ def test_python_overhead_rows_are_checked_and_a_disagreement_stops_it(tmp_path):
     for r in rows:
         assert r["rays"] > 0
         assert all(r[k] > 0 for k in ("each_mrays", "batch_mrays", "python_mrays", "python_over_each",
-                                      "python_over_batch"))
+                                      "python_over_batch", "python_out_mrays", "python_out_over_batch"))
     shifted = np.asarray(V, np.float32) + np.float32(0.01) * (np.asarray(V).max(0) - np.asarray(V).min(0))
     with pytest.raises(RuntimeError, match="disagree"):
         python_overhead.measure(lib, "spot", V, F, repeats=1, width=48, height=48, cpp_vertices=shifted)

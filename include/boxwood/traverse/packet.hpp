@@ -107,15 +107,9 @@ BOXWOOD_TARGET_AVX2 inline __m256 pick_axis(__m256 z0, __m256 z1, __m256 if2, __
     return _mm256_blendv_ps(_mm256_blendv_ps(if2, if1, z1), if0, z0);
 }
 
-BOXWOOD_TARGET_AVX2 inline bool make_packet_avx2(const Ray<float>* rays, float max_origin_spread, RayPacket& p) {
-    // First the cheap refusal that incoherent rays meet: the directions' signs differ (bits 4-6 of a ray's
-    // eight floats).
-    const float* f = &rays[0].org.x;
-    const int signs = _mm256_movemask_ps(_mm256_loadu_ps(f)) & 0x70;
-    for (int k = 1; k < 8; ++k)
-        if ((_mm256_movemask_ps(_mm256_loadu_ps(f + 8 * k)) & 0x70) != signs) return false;
-    __m256 r[8];
-    transpose_rays(rays, r);
+// The packet of eight rays given as vectors of their fields (transpose_rays' r), or false.
+[[gnu::always_inline]] BOXWOOD_TARGET_AVX2 inline bool packet_from_fields(const __m256* r, float max_origin_spread,
+                                                                         RayPacket& p) {
     const __m256 zero = _mm256_setzero_ps();
     const __m256 one = _mm256_set1_ps(1.0f);
     // Finite origins and directions (x - x is 0 only for finite x), tmin and tmax not NaN.
@@ -173,6 +167,47 @@ BOXWOOD_TARGET_AVX2 inline bool make_packet_avx2(const Ray<float>* rays, float m
     _mm256_store_ps(p.sz, _mm256_div_ps(one, dkz));
     return true;
 }
+
+BOXWOOD_TARGET_AVX2 inline bool make_packet_avx2(const Ray<float>* rays, float max_origin_spread, RayPacket& p) {
+    // First the cheap refusal that incoherent rays meet: the directions' signs differ (bits 4-6 of a ray's
+    // eight floats).
+    const float* f = &rays[0].org.x;
+    const int signs = _mm256_movemask_ps(_mm256_loadu_ps(f)) & 0x70;
+    for (int k = 1; k < 8; ++k)
+        if ((_mm256_movemask_ps(_mm256_loadu_ps(f + 8 * k)) & 0x70) != signs) return false;
+    __m256 r[8];
+    transpose_rays(rays, r);
+    return packet_from_fields(r, max_origin_spread, p);
+}
+
+// x, y and z of eight consecutive xyz triples (24 floats at v) in lanes 0-7: each 128-bit half takes four
+// triples (12 floats, three 4-float loads) and sorts them with three shuffles.
+BOXWOOD_TARGET_AVX2 inline void load_xyz8(const float* v, __m256 out[3]) {
+    const __m256 a = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(v)), _mm_loadu_ps(v + 12), 1);
+    const __m256 b = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(v + 4)), _mm_loadu_ps(v + 16), 1);
+    const __m256 c = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(v + 8)), _mm_loadu_ps(v + 20), 1);
+    // Per half: a = x0 y0 z0 x1, b = y1 z1 x2 y2, c = z2 x3 y3 z3.
+    const __m256 xy = _mm256_shuffle_ps(b, c, _MM_SHUFFLE(2, 1, 3, 2));  // x2 y2 x3 y3
+    const __m256 yz = _mm256_shuffle_ps(a, b, _MM_SHUFFLE(1, 0, 2, 1));  // y0 z0 y1 z1
+    out[0] = _mm256_shuffle_ps(a, xy, _MM_SHUFFLE(2, 0, 3, 0));          // x0 x1 x2 x3
+    out[1] = _mm256_shuffle_ps(yz, xy, _MM_SHUFFLE(3, 1, 2, 0));         // y0 y1 y2 y3
+    out[2] = _mm256_shuffle_ps(yz, c, _MM_SHUFFLE(3, 0, 3, 1));          // z0 z1 z2 z3
+}
+
+BOXWOOD_TARGET_AVX2 inline bool make_packet_xyz_avx2(const float* org, const float* dir, float tmin, float tmax,
+                                                     float max_origin_spread, RayPacket& p) {
+    __m256 r[8];
+    load_xyz8(dir, r + 4);
+    // The cheap refusal first, as in make_packet_avx2: the directions' signs differ.
+    for (int a = 0; a < 3; ++a) {
+        const int neg = _mm256_movemask_ps(r[4 + a]);
+        if (neg != 0 && neg != 0xFF) return false;
+    }
+    load_xyz8(org, r);
+    r[3] = _mm256_set1_ps(tmin);
+    r[7] = _mm256_set1_ps(tmax);
+    return packet_from_fields(r, max_origin_spread, p);
+}
 }  // namespace detail
 #endif
 
@@ -192,6 +227,20 @@ BOXWOOD_TARGET_AVX2 inline bool make_packet_avx2(const Ray<float>* rays, float m
     return detail::make_packet_avx2(rays, max_origin_spread, p);
 #else
     (void)rays, (void)max_origin_spread, (void)p;
+    return false;
+#endif
+}
+
+// The same packet for the eight rays whose origins and directions are the xyz triples org[0..24) and
+// dir[0..24) (rays stored as (n, 3) float arrays), all over [tmin, tmax]: the same bits as make_packet over
+// those rays, read straight from the caller's arrays (copying them into Ray structs first costs a stall:
+// make_packet's wide loads cannot take their data from the copy's narrower stores still in flight).
+[[nodiscard]] inline bool make_packet_xyz(const float* org, const float* dir, float tmin, float tmax,
+                                          float max_origin_spread, RayPacket& p) {
+#if BOXWOOD_X86
+    return detail::make_packet_xyz_avx2(org, dir, tmin, tmax, max_origin_spread, p);
+#else
+    (void)org, (void)dir, (void)tmin, (void)tmax, (void)max_origin_spread, (void)p;
     return false;
 #endif
 }
