@@ -460,6 +460,19 @@ public:
             return {{a[0], a[1], a[2]}, *reinterpret_cast<const float*>(lo + std::int64_t(i) * slo),
                     {b[0], b[1], b[2]}, *reinterpret_cast<const float*>(hi + std::int64_t(i) * shi)};
         }
+        // Rays [i, i + 8) as one packet: straight from the arrays where tmin and tmax are scalars (an (n, 6)
+        // array's halves, say), else through copies of the rays.
+        bool make_packet(std::size_t i, float spread, RayPacket& p) const
+            requires std::is_same_v<T, float>
+        {
+            if (slo == 0 && shi == 0)
+                return boxwood::make_packet_strided(o + std::int64_t(i) * so, so, d + std::int64_t(i) * sd, sd,
+                                                    *reinterpret_cast<const float*>(lo), *reinterpret_cast<const float*>(hi),
+                                                    spread, p);
+            Ray<float> rays[packet_width];
+            for (std::size_t k = 0; k < packet_width; ++k) rays[k] = (*this)(i + k);
+            return boxwood::make_packet(rays, spread, p);
+        }
     };
     // The commonest case of all: C-contiguous (n, 3) float32 origins and directions and scalar tmin and tmax.
     // Read at a fixed stride, it costs a camera ray a few ns less than FloatRays' strided reads.

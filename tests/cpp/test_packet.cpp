@@ -176,8 +176,9 @@ TEST_F(PacketTest, MakePacketTakesCoherentRaysOnly) {
     EXPECT_EQ(made, 0u);
 }
 
-// make_packet_xyz reads eight rays from (n, 3) arrays: it accepts exactly the groups make_packet accepts and
-// fills the same packet, bit for bit; and intersect_each over a reader that offers it gives the same hits
+// make_packet_xyz reads eight rays from (n, 3) arrays and make_packet_strided from strided ones (here the
+// halves of an (n, 6) array): each accepts exactly the groups make_packet accepts and fills the same packet,
+// bit for bit; and intersect_each over a reader that offers it gives the same hits
 // as over one that does not, bad rays inside a group included.
 TEST_F(PacketTest, PacketsFromXyzArraysEqualPacketsFromRays) {
     std::vector<std::vector<Ray<float>>> groups;
@@ -212,10 +213,13 @@ TEST_F(PacketTest, PacketsFromXyzArraysEqualPacketsFromRays) {
         for (const float tmax : {inf, 30.0f})
             for (std::size_t n = 0; n < groups.size(); ++n) {
                 std::vector<Ray<float>> r = groups[n];
-                float o[3 * packet_width], d[3 * packet_width];
+                float o[3 * packet_width], d[3 * packet_width], od[6 * packet_width];  // od: an (n, 6) array
                 for (std::size_t k = 0; k < packet_width; ++k) {
                     r[k].tmin = tmin, r[k].tmax = tmax;
-                    for (std::size_t a = 0; a < 3; ++a) o[3 * k + a] = r[k].org[a], d[3 * k + a] = r[k].dir[a];
+                    for (std::size_t a = 0; a < 3; ++a) {
+                        o[3 * k + a] = r[k].org[a], d[3 * k + a] = r[k].dir[a];
+                        od[6 * k + a] = r[k].org[a], od[6 * k + 3 + a] = r[k].dir[a];
+                    }
                 }
                 for (const float spread : {0.0f, 0.01f}) {
                     RayPacket p, q;
@@ -225,6 +229,16 @@ TEST_F(PacketTest, PacketsFromXyzArraysEqualPacketsFromRays) {
                     ASSERT_EQ(make_packet_xyz(o, d, tmin, tmax, spread, q), made) << "group " << n;
                     if (made) {
                         EXPECT_EQ(std::memcmp(&p, &q, sizeof p), 0) << "group " << n;
+                    }
+                    for (const bool interleaved : {false, true}) {
+                        RayPacket s;
+                        std::memset(static_cast<void*>(&s), 0, sizeof s);
+                        const bool got = interleaved ? make_packet_strided(od, 24, od + 3, 24, tmin, tmax, spread, s)
+                                                     : make_packet_strided(o, 12, d, 12, tmin, tmax, spread, s);
+                        ASSERT_EQ(got, made) << "group " << n << " interleaved " << interleaved;
+                        if (made) {
+                            EXPECT_EQ(std::memcmp(&p, &s, sizeof p), 0) << "group " << n << " interleaved " << interleaved;
+                        }
                     }
                     accepted += made;
                 }

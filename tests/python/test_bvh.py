@@ -258,13 +258,20 @@ def test_packed_strided_and_float64_rays_give_the_same_hits(n):
     strided = bvh.intersect(*twice, tmin=0.25, tmax=50.0)
     f64 = bvh.intersect(o.astype(np.float64), d.astype(np.float64), tmin=0.25, tmax=50.0)
     arrays = bvh.intersect(o, d, tmin=np.full(len(o), 0.25, np.float32), tmax=np.full(len(o), 50.0, np.float32))
+    six = bvh.intersect(np.hstack([o, d]), tmin=0.25, tmax=50.0)  # one (n, 6) array: halves 24 bytes a row
     assert (packed.prim_id >= 0).any()
-    for other in (strided, f64, arrays):
+    for other in (strided, f64, arrays, six):
         assert np.array_equal(packed.prim_id, other.prim_id) and np.array_equal(packed.t, other.t)
         assert np.array_equal(packed.u, other.u) and np.array_equal(packed.v, other.v)
     near = bvh.intersect(o, d, tmin=0.25, tmax=0.5)  # tmax is read: nothing within half a unit
     assert (near.prim_id == -1).all()
     assert np.array_equal(bvh.occluded(o, d, tmin=0.25, tmax=50.0), packed.prim_id >= 0)
+    if n >= 16:
+        # A bad ray inside a group of eight: the strided packet reader refuses it, and it is named.
+        bad = np.hstack([o, d])
+        bad[11, 4] = np.nan
+        with pytest.raises(ValueError, match="11"):
+            bvh.intersect(bad, tmin=0.25, tmax=50.0)
 
 
 def test_zero_area_triangles_are_accepted_and_never_hit():

@@ -194,19 +194,53 @@ BOXWOOD_TARGET_AVX2 inline void load_xyz8(const float* v, __m256 out[3]) {
     out[2] = _mm256_shuffle_ps(yz, c, _MM_SHUFFLE(3, 0, 3, 1));          // z0 z1 z2 z3
 }
 
-BOXWOOD_TARGET_AVX2 inline bool make_packet_xyz_avx2(const float* org, const float* dir, float tmin, float tmax,
-                                                     float max_origin_spread, RayPacket& p) {
-    __m256 r[8];
-    load_xyz8(dir, r + 4);
+// The same for eight triples `stride` bytes apart (each triple's three floats adjacent): one masked
+// three-float load a triple (never reading past it), then a 4 x 4 transpose in each 128-bit half.
+BOXWOOD_TARGET_AVX2 inline void load_xyz8_strided(const std::uint8_t* v, std::ptrdiff_t stride, __m256 out[3]) {
+    const __m128i first3 = _mm_setr_epi32(-1, -1, -1, 0);
+    __m256 m[4];
+    for (int k = 0; k < 4; ++k) {
+        const __m128 lo = _mm_maskload_ps(reinterpret_cast<const float*>(v + k * stride), first3);
+        const __m128 hi = _mm_maskload_ps(reinterpret_cast<const float*>(v + (k + 4) * stride), first3);
+        m[k] = _mm256_insertf128_ps(_mm256_castps128_ps256(lo), hi, 1);  // x y z 0 of triples k and k + 4
+    }
+    const __m256 t0 = _mm256_unpacklo_ps(m[0], m[1]), t1 = _mm256_unpackhi_ps(m[0], m[1]);  // x0 x1 y0 y1, z0 z1 0 0
+    const __m256 t2 = _mm256_unpacklo_ps(m[2], m[3]), t3 = _mm256_unpackhi_ps(m[2], m[3]);  // x2 x3 y2 y3, z2 z3 0 0
+    out[0] = _mm256_shuffle_ps(t0, t2, 0x44);
+    out[1] = _mm256_shuffle_ps(t0, t2, 0xEE);
+    out[2] = _mm256_shuffle_ps(t1, t3, 0x44);
+}
+
+// Eight rays from their fields' vectors r[4..6] (directions, loaded) and the origins `load_origins(r)`
+// fills, over [tmin, tmax].
+template <class LoadOrigins>
+[[gnu::always_inline]] BOXWOOD_TARGET_AVX2 inline bool packet_from_xyz(__m256* r, LoadOrigins&& load_origins, float tmin,
+                                                                      float tmax, float max_origin_spread, RayPacket& p) {
     // The cheap refusal first, as in make_packet_avx2: the directions' signs differ.
     for (int a = 0; a < 3; ++a) {
         const int neg = _mm256_movemask_ps(r[4 + a]);
         if (neg != 0 && neg != 0xFF) return false;
     }
-    load_xyz8(org, r);
+    load_origins(r);
     r[3] = _mm256_set1_ps(tmin);
     r[7] = _mm256_set1_ps(tmax);
     return packet_from_fields(r, max_origin_spread, p);
+}
+
+BOXWOOD_TARGET_AVX2 inline bool make_packet_strided_avx2(const std::uint8_t* org, std::ptrdiff_t org_stride,
+                                                         const std::uint8_t* dir, std::ptrdiff_t dir_stride, float tmin,
+                                                         float tmax, float max_origin_spread, RayPacket& p) {
+    __m256 r[8];
+    load_xyz8_strided(dir, dir_stride, r + 4);
+    return packet_from_xyz(r, [&](__m256* f) BOXWOOD_TARGET_AVX2 { load_xyz8_strided(org, org_stride, f); }, tmin, tmax,
+                           max_origin_spread, p);
+}
+
+BOXWOOD_TARGET_AVX2 inline bool make_packet_xyz_avx2(const float* org, const float* dir, float tmin, float tmax,
+                                                     float max_origin_spread, RayPacket& p) {
+    __m256 r[8];
+    load_xyz8(dir, r + 4);
+    return packet_from_xyz(r, [&](__m256* f) BOXWOOD_TARGET_AVX2 { load_xyz8(org, f); }, tmin, tmax, max_origin_spread, p);
 }
 }  // namespace detail
 #endif
@@ -241,6 +275,22 @@ BOXWOOD_TARGET_AVX2 inline bool make_packet_xyz_avx2(const float* org, const flo
     return detail::make_packet_xyz_avx2(org, dir, tmin, tmax, max_origin_spread, p);
 #else
     (void)org, (void)dir, (void)tmin, (void)tmax, (void)max_origin_spread, (void)p;
+    return false;
+#endif
+}
+
+// The same for rays whose origin and direction triples lie org_stride and dir_stride bytes apart (each
+// triple's three floats adjacent: the two halves of an (n, 6) array, or any row stride), reading exactly
+// those 24 floats.
+[[nodiscard]] inline bool make_packet_strided(const void* org, std::ptrdiff_t org_stride, const void* dir,
+                                              std::ptrdiff_t dir_stride, float tmin, float tmax, float max_origin_spread,
+                                              RayPacket& p) {
+#if BOXWOOD_X86
+    return detail::make_packet_strided_avx2(static_cast<const std::uint8_t*>(org), org_stride,
+                                            static_cast<const std::uint8_t*>(dir), dir_stride, tmin, tmax,
+                                            max_origin_spread, p);
+#else
+    (void)org, (void)org_stride, (void)dir, (void)dir_stride, (void)tmin, (void)tmax, (void)max_origin_spread, (void)p;
     return false;
 #endif
 }
