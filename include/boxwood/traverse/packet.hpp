@@ -407,7 +407,7 @@ BOXWOOD_TARGET_AVX2 void packet_kernel(const WideNode<8>* nodes, const TriangleB
         std::uint32_t parent;  // the node holding this child's box, and its lane
         std::uint32_t lane;
     };
-    Entry stack[(N - 1) * (max_tree_depth + 1) + N];  // + N: room for the fixed-size copy below
+    Entry stack[(N - 1) * (max_tree_depth + 1) + N];  // + N: room for the children sorted in place above the top
     std::size_t size = 0;
     Entry cur{0, 0.0f, 0, 0};  // the root: always an inner node
     for (;;) {
@@ -424,8 +424,9 @@ BOXWOOD_TARGET_AVX2 void packet_kernel(const WideNode<8>* nodes, const TriangleB
                     continue;
                 }
                 for (unsigned m = mask; m; m &= m - 1) wide_avx2::prefetch_child<WideNode<8>>(nodes, blocks, node.child[__builtin_ctz(m)]);
-                // Nearest (by the packet's lower bound) next, the others pushed farthest first.
-                Entry order[N];
+                // Nearest (by the packet's lower bound) next, the others pushed farthest first, sorted in
+                // the stack itself (as wide_kernel.inl's push_sorted_children, which says why).
+                Entry* order = stack + size;
                 std::size_t k = 0;
                 for (; mask; mask &= mask - 1) {
                     const unsigned l = unsigned(__builtin_ctz(mask));
@@ -434,7 +435,6 @@ BOXWOOD_TARGET_AVX2 void packet_kernel(const WideNode<8>* nodes, const TriangleB
                     for (; j > 0 && order[j - 1].t < e.t; --j) order[j] = order[j - 1];
                     order[j] = e;
                 }
-                std::memcpy(stack + size, order, sizeof order);  // one fixed-size copy; the first k - 1 count
                 size += k - 1;
                 cur = order[k - 1];
                 continue;

@@ -56,14 +56,15 @@ struct StackEntry {
 
 // The children of `mask` (at least two) ordered by entry distance tn: the nearest is returned to be visited
 // next, the others pushed farthest first (insertion sort: at most N entries), so the stack pops them near to
-// far. The stack needs N entries of room past `size` for the fixed-size copy.
+// far. The sort runs in the stack itself: sorting in a local array and copying it over in one wide copy made
+// that copy's loads wait for the sort's narrower stores (store-to-load forwarding fails across them).
 template <class L, class Node>
 BOXWOOD_WIDE_TARGET inline std::uint32_t push_sorted_children(const Node& node, unsigned mask, typename L::vf tn,
                                                               StackEntry* stack, std::size_t& size) {
     constexpr std::size_t N = Node::width;
     alignas(32) float t[N];
     L::store(t, tn);
-    StackEntry hits[N];
+    StackEntry* hits = stack + size;
     std::size_t k = 0;
     for (; mask; mask &= mask - 1) {
         const unsigned l = unsigned(__builtin_ctz(mask));
@@ -72,9 +73,6 @@ BOXWOOD_WIDE_TARGET inline std::uint32_t push_sorted_children(const Node& node, 
         for (; j > 0 && hits[j - 1].t < e.t; --j) hits[j] = hits[j - 1];
         hits[j] = e;
     }
-    // All N entries in one fixed-size copy (a loop of k - 1 becomes a slow `rep movs`); only the first k - 1
-    // count.
-    std::memcpy(stack + size, hits, sizeof hits);
     size += k - 1;
     return hits[k - 1].word;
 }
@@ -101,7 +99,7 @@ BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blo
     using Entry = StackEntry;
     // Each visited inner node pushes at most N - 1 children and the path holds at most max_tree_depth + 1
     // nodes (the collapse checks the depth), so the stack never holds more than (N - 1) (depth + 1) entries;
-    // N more leave room for the fixed-size copy of a node's sorted children below.
+    // N more leave room for the children push_sorted_children sorts in place above the top.
     Entry stack[(N - 1) * (max_tree_depth + 1) + N];
     std::size_t size = 0;
     std::uint32_t word = 0;  // the root: always an inner node
