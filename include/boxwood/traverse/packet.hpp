@@ -24,7 +24,6 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
-#include <cstring>
 #include <limits>
 
 #include "boxwood/build/config.hpp"
@@ -107,9 +106,14 @@ BOXWOOD_TARGET_AVX2 inline __m256 pick_axis(__m256 z0, __m256 z1, __m256 if2, __
     return _mm256_blendv_ps(_mm256_blendv_ps(if2, if1, z1), if0, z0);
 }
 
-// The packet of eight rays given as vectors of their fields (transpose_rays' r), or false.
+// The packet of eight rays given as vectors of their fields (transpose_rays' r), or false. First the cheap
+// refusal that incoherent rays meet: the directions' signs differ.
 [[gnu::always_inline]] BOXWOOD_TARGET_AVX2 inline bool packet_from_fields(const __m256* r, float max_origin_spread,
                                                                          RayPacket& p) {
+    for (int a = 0; a < 3; ++a) {
+        const int neg = _mm256_movemask_ps(r[4 + a]);
+        if (neg != 0 && neg != 0xFF) return false;
+    }
     const __m256 zero = _mm256_setzero_ps();
     const __m256 one = _mm256_set1_ps(1.0f);
     // Finite origins and directions (x - x is 0 only for finite x), tmin and tmax not NaN.
@@ -169,8 +173,8 @@ BOXWOOD_TARGET_AVX2 inline __m256 pick_axis(__m256 z0, __m256 z1, __m256 if2, __
 }
 
 BOXWOOD_TARGET_AVX2 inline bool make_packet_avx2(const Ray<float>* rays, float max_origin_spread, RayPacket& p) {
-    // First the cheap refusal that incoherent rays meet: the directions' signs differ (bits 4-6 of a ray's
-    // eight floats).
+    // packet_from_fields' cheap refusal, already before the transpose: the directions' signs differ (bits 4-6
+    // of a ray's eight floats).
     const float* f = &rays[0].org.x;
     const int signs = _mm256_movemask_ps(_mm256_loadu_ps(f)) & 0x70;
     for (int k = 1; k < 8; ++k)
@@ -211,36 +215,25 @@ BOXWOOD_TARGET_AVX2 inline void load_xyz8_strided(const std::uint8_t* v, std::pt
     out[2] = _mm256_shuffle_ps(t1, t3, 0x44);
 }
 
-// Eight rays from their fields' vectors r[4..6] (directions, loaded) and the origins `load_origins(r)`
-// fills, over [tmin, tmax].
-template <class LoadOrigins>
-[[gnu::always_inline]] BOXWOOD_TARGET_AVX2 inline bool packet_from_xyz(__m256* r, LoadOrigins&& load_origins, float tmin,
-                                                                      float tmax, float max_origin_spread, RayPacket& p) {
-    // The cheap refusal first, as in make_packet_avx2: the directions' signs differ.
-    for (int a = 0; a < 3; ++a) {
-        const int neg = _mm256_movemask_ps(r[4 + a]);
-        if (neg != 0 && neg != 0xFF) return false;
-    }
-    load_origins(r);
+BOXWOOD_TARGET_AVX2 inline bool make_packet_strided_avx2(const std::uint8_t* org, std::ptrdiff_t org_stride,
+                                                         const std::uint8_t* dir, std::ptrdiff_t dir_stride, float tmin,
+                                                         float tmax, float max_origin_spread, RayPacket& p) {
+    __m256 r[8];
+    load_xyz8_strided(org, org_stride, r);
+    load_xyz8_strided(dir, dir_stride, r + 4);
     r[3] = _mm256_set1_ps(tmin);
     r[7] = _mm256_set1_ps(tmax);
     return packet_from_fields(r, max_origin_spread, p);
 }
 
-BOXWOOD_TARGET_AVX2 inline bool make_packet_strided_avx2(const std::uint8_t* org, std::ptrdiff_t org_stride,
-                                                         const std::uint8_t* dir, std::ptrdiff_t dir_stride, float tmin,
-                                                         float tmax, float max_origin_spread, RayPacket& p) {
-    __m256 r[8];
-    load_xyz8_strided(dir, dir_stride, r + 4);
-    return packet_from_xyz(r, [&](__m256* f) BOXWOOD_TARGET_AVX2 { load_xyz8_strided(org, org_stride, f); }, tmin, tmax,
-                           max_origin_spread, p);
-}
-
 BOXWOOD_TARGET_AVX2 inline bool make_packet_xyz_avx2(const float* org, const float* dir, float tmin, float tmax,
                                                      float max_origin_spread, RayPacket& p) {
     __m256 r[8];
+    load_xyz8(org, r);
     load_xyz8(dir, r + 4);
-    return packet_from_xyz(r, [&](__m256* f) BOXWOOD_TARGET_AVX2 { load_xyz8(org, f); }, tmin, tmax, max_origin_spread, p);
+    r[3] = _mm256_set1_ps(tmin);
+    r[7] = _mm256_set1_ps(tmax);
+    return packet_from_fields(r, max_origin_spread, p);
 }
 }  // namespace detail
 #endif
