@@ -34,13 +34,17 @@ namespace detail {
 struct WideRay {
     float org[3], inv[3];
     int near_row[3], far_row[3];
+    // RayBoxPrecomputed's values (the same divisions, the octant from the reciprocal's sign), written field by
+    // field: built through a RayBoxPrecomputed, GCC stored its octant array with narrow stores and read it
+    // back with one wide load, which waits for them (store-to-load forwarding fails): 5% of a camera ray.
     explicit WideRay(const Ray<float>& ray) {
-        const RayBoxPrecomputed<float> rb(ray);
+        const float d[3] = {ray.dir.x, ray.dir.y, ray.dir.z};
+        org[0] = ray.org.x, org[1] = ray.org.y, org[2] = ray.org.z;
         for (int a = 0; a < 3; ++a) {
-            org[a] = rb.org[std::size_t(a)];
-            inv[a] = rb.inv_dir[std::size_t(a)];
-            near_row[a] = a + 3 * rb.octant[a];
-            far_row[a] = a + 3 * (1 - rb.octant[a]);
+            inv[a] = 1.0f / d[a];
+            const int back = std::signbit(inv[a]) ? 3 : 0;
+            near_row[a] = a + back;
+            far_row[a] = a + 3 - back;
         }
     }
 };
