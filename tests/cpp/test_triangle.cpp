@@ -6,6 +6,7 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 #include <map>
 #include <optional>
@@ -85,6 +86,34 @@ void agree_with_moller_trumbore(double tol, std::uint32_t seed) {
     }
     EXPECT_GT(compared, 80000);
     EXPECT_GT(hits, 20000);
+}
+
+// The ray frame: kz the axis of the largest |d| (ties to x, then y), kx and ky the next two in cyclic order,
+// swapped when d[kz] < 0, and the shear from the same divisions, for every sign pattern and every order of
+// magnitudes, ties included.
+TYPED_TEST(TriangleTest, RayFrameTakesTheLargestAxisAndKeepsTheWinding) {
+    using T = TypeParam;
+    const T mags[][3] = {{3, 2, 1}, {1, 3, 2}, {1, 2, 3}, {2, 2, 1}, {2, 1, 2}, {1, 2, 2}, {2, 2, 2}, {0, 0, 1},
+                         {0, 1, 0}, {1, 0, 0}, {0, 0, 0}, {T(1e-30), T(2e-30), 0}};
+    std::size_t checked = 0;
+    for (const auto& m : mags)
+        for (int signs = 0; signs < 8; ++signs) {
+            const Vec3<T> d{signs & 1 ? -m[0] : m[0], signs & 2 ? -m[1] : m[1], signs & 4 ? -m[2] : m[2]};
+            const WatertightRay<T> r(Ray<T>{{1, 2, 3}, 0, d, 1});
+            const int kz = int(largest_axis(abs(d)));
+            int kx = (kz + 1) % 3, ky = (kx + 1) % 3;
+            if (d[std::size_t(kz)] < T(0)) std::swap(kx, ky);
+            EXPECT_EQ(r.kz, kz) << m[0] << " " << m[1] << " " << m[2] << " signs " << signs;
+            EXPECT_EQ(r.kx, kx) << m[0] << " " << m[1] << " " << m[2] << " signs " << signs;
+            EXPECT_EQ(r.ky, ky) << m[0] << " " << m[1] << " " << m[2] << " signs " << signs;
+            const T dz = d[std::size_t(kz)];
+            const T sx = d[std::size_t(kx)] / dz, sy = d[std::size_t(ky)] / dz, sz = T(1) / dz;
+            auto same = [](T a, T b) { return (std::isnan(a) && std::isnan(b)) || std::memcmp(&a, &b, sizeof a) == 0; };
+            EXPECT_TRUE(same(r.sx, sx) && same(r.sy, sy) && same(r.sz, sz)) << m[0] << " " << m[1] << " " << m[2];
+            EXPECT_EQ(r.org, (Vec3<T>{1, 2, 3}));
+            ++checked;
+        }
+    EXPECT_EQ(checked, 12u * 8u);
 }
 
 TYPED_TEST(TriangleTest, AgreesWithDoubleMollerTrumboreOnRandomRays) {

@@ -18,6 +18,7 @@
 // projected vertices into a sliver. make_triangles (input.hpp) therefore stores such triangles in the
 // canonical form (a, a, b) (canonical_degenerate below), whose edge functions are exact negations or zero,
 // so it is never hit.
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <type_traits>
@@ -96,15 +97,30 @@ struct WatertightRay {
     int kx, ky, kz;
     T sx, sy, sz;
 
-    explicit WatertightRay(const Ray<T>& r) : org(r.org) {
+    // Without branches or indexed loads, in integer selects on the components' bits: on incoherent rays the
+    // branches on the largest axis and its sign mispredicted (10% of a diffuse ray's time), and an indexed
+    // load (through Vec3's member table) lengthens the path to the divisions that coherent rays wait on.
+    // kz: largest_axis's choice (ties to x, then y); kx, ky the next two in cyclic order, swapped when
+    // d[kz] < 0. Always inlined: called, it stored kx and ky (and sx, sy) one by one, and the kernels'
+    // BlockRay read each pair back with one wide load, which waits for both stores (forwarding fails).
+    [[gnu::always_inline]] explicit WatertightRay(const Ray<T>& r) : org(r.org) {
+        using U = std::conditional_t<sizeof(T) == 4, std::uint32_t, std::uint64_t>;
         const Vec3<T> a = abs(r.dir);
-        kz = static_cast<int>(largest_axis(a));
-        kx = (kz + 1) % 3;
-        ky = (kx + 1) % 3;
-        if (r.dir[static_cast<std::size_t>(kz)] < T(0)) std::swap(kx, ky);
-        const T dz = r.dir[static_cast<std::size_t>(kz)];
-        sx = r.dir[static_cast<std::size_t>(kx)] / dz;
-        sy = r.dir[static_cast<std::size_t>(ky)] / dz;
+        const int xy = a.x >= a.y, xz = a.x >= a.z, yz = a.y >= a.z;
+        const int z0 = xy & xz, z1 = (1 - xy) & yz;  // kz = 0, kz = 1 (else 2)
+        const U m0 = U(0) - U(z0), m1 = U(0) - U(z1), m2 = ~(m0 | m1);
+        const U x = std::bit_cast<U>(r.dir.x), y = std::bit_cast<U>(r.dir.y), z = std::bit_cast<U>(r.dir.z);
+        const T dz = std::bit_cast<T>((x & m0) | (y & m1) | (z & m2));
+        const U dx0 = (y & m0) | (z & m1) | (x & m2), dy0 = (z & m0) | (x & m1) | (y & m2);
+        const U neg = U(0) - U(dz < T(0));
+        const T dx = std::bit_cast<T>((dy0 & neg) | (dx0 & ~neg)), dy = std::bit_cast<T>((dx0 & neg) | (dy0 & ~neg));
+        kz = 2 - 2 * z0 - z1;
+        const int kx0 = (0x09 >> (2 * kz)) & 3, ky0 = (0x12 >> (2 * kz)) & 3;  // (kz + 1) % 3, (kz + 2) % 3
+        const int swap = (kx0 ^ ky0) & -int(neg & 1u);
+        kx = kx0 ^ swap;
+        ky = ky0 ^ swap;
+        sx = dx / dz;
+        sy = dy / dz;
         sz = T(1) / dz;
     }
 };

@@ -37,7 +37,7 @@ struct WideRay {
     // RayBoxPrecomputed's values (the same divisions, the octant from the reciprocal's sign), written field by
     // field: built through a RayBoxPrecomputed, GCC stored its octant array with narrow stores and read it
     // back with one wide load, which waits for them (store-to-load forwarding fails): 5% of a camera ray.
-    explicit WideRay(const Ray<float>& ray) {
+    [[gnu::always_inline]] explicit WideRay(const Ray<float>& ray) {
         const float d[3] = {ray.dir.x, ray.dir.y, ray.dir.z};
         org[0] = ray.org.x, org[1] = ray.org.y, org[2] = ray.org.z;
         for (int a = 0; a < 3; ++a) {
