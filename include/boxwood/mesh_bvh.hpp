@@ -186,17 +186,25 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
                 },
                 [&](std::size_t i, Result* results) {
                     RayPacket p;
+                    Ray<T> rays[packet_width];
+                    bool made;
                     if constexpr (requires { { ray_at.make_packet(i, spread, p) } -> std::same_as<bool>; }) {
                         // The reader makes the packet from its own arrays.
-                        if (!ray_at.make_packet(i, spread, p)) return false;
+                        made = ray_at.make_packet(i, spread, p);
+                        if (!made && AnyHit)
+                            for (std::size_t k = 0; k < packet_width; ++k) rays[k] = ray_at(i + k);
                     } else {
-                        Ray<T> rays[packet_width];
                         for (std::size_t k = 0; k < packet_width; ++k) rays[k] = ray_at(i + k);
-                        if (!make_packet(rays, spread, p)) return false;
+                        made = make_packet(rays, spread, p);
                     }
-                    if constexpr (AnyHit) occluded_packet(nodes, blocks, p, results);
-                    else intersect_packet(nodes, blocks, p, results);
-                    return true;
+                    if constexpr (AnyHit) {
+                        // Rays that make no packet still walk together (the hybrid walk) where it takes them.
+                        if (made) occluded_packet(nodes, blocks, p, results);
+                        return made || boxwood::occluded_hybrid(nodes, blocks, rays, results);
+                    } else {
+                        if (made) intersect_packet(nodes, blocks, p, results);
+                        return made;
+                    }
                 },
                 packets, write, pool, options, counters);
         }

@@ -243,6 +243,8 @@ void occluded_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> ra
                     occluded_packet(bvh.nodes.data(), bvh.blocks.data(), p, &result[i]);
                     return true;
                 }
+                // Incoherent rays still walk together where the hybrid walk takes them (packet.hpp).
+                if (occluded_hybrid(bvh.nodes.data(), bvh.blocks.data(), &rays[i], &result[i])) return true;
             }
             for (std::size_t k = i; k < i + packet_width; ++k) single(k);
             return false;

@@ -436,6 +436,108 @@ TEST_F(PacketTest, BatchesGiveTheSameResultsWithPacketsOnAndOff) {
     }
 }
 
+// Groups of eight rays from nearby points in every direction (as diffuse bounces are), with varied intervals:
+// the hybrid any-hit walk gives what occluded() gives for every ray; returns the groups it took.
+std::size_t compare_hybrid(const MeshBvh<float>& mesh, std::span<const Triangle<float>> tris, std::uint32_t seed,
+                           std::size_t groups, bool oracle) {
+    Aabb<float> box;
+    for (const auto& t : tris) box.extend(t.bounds());
+    const V e = box.hi - box.lo;
+    std::mt19937 rng(seed);
+    std::uniform_real_distribution<float> u(0.0f, 1.0f);
+    std::normal_distribution<float> g;
+    std::size_t taken = 0, occluded_seen = 0;
+    for (std::size_t n = 0; n < groups; ++n) {
+        // Around a point of the box: inside it (the rays cross the scene) or a little outside.
+        const V c{box.lo.x + e.x * (1.2f * u(rng) - 0.1f), box.lo.y + e.y * (1.2f * u(rng) - 0.1f),
+                  box.lo.z + e.z * (1.2f * u(rng) - 0.1f)};
+        const float r = 0.01f * std::fmax(e.x, std::fmax(e.y, e.z)) * float(n % 4);  // some groups share one origin
+        Ray<float> rays[packet_width];
+        for (auto& ray : rays) {
+            ray = {c + V{g(rng), g(rng), g(rng)} * r, 0.0f, {g(rng), g(rng), g(rng)}, inf};
+            if (n % 3 == 1) ray.tmax = 0.05f * e.x * u(rng);  // short rays: many not occluded
+            if (n % 5 == 2) ray.tmin = 0.02f * e.x * u(rng);
+        }
+        bool got[packet_width];
+        if (!occluded_hybrid(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, got)) {
+            ADD_FAILURE() << "group " << n << ": finite rays without zero components were declined";
+            return taken;
+        }
+        ++taken;
+        for (std::size_t k = 0; k < packet_width; ++k) {
+            const bool want = occluded(mesh.wide, rays[k]);
+            EXPECT_EQ(got[k], want) << "group " << n << " ray " << k;
+            if (oracle) {
+                EXPECT_EQ(want, oracle_intersect(tris, rays[k]).found()) << "group " << n << " ray " << k;
+            }
+            occluded_seen += want;
+            if (::testing::Test::HasFailure()) return taken;
+        }
+    }
+    EXPECT_GT(occluded_seen, groups * packet_width / 8) << "the rays should often be occluded";
+    EXPECT_LT(occluded_seen, groups * packet_width * 7 / 8) << "and often not";
+    return taken;
+}
+
+TEST_F(PacketTest, HybridAnyHitEqualsSingleRaysAndTheOracle) {
+    for (std::uint32_t seed : {3u, 4u}) {
+        const auto tris = spheres_and_soup(seed);
+        const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+        EXPECT_EQ(compare_hybrid(mesh, tris, seed, sanitized_scale(400), true), sanitized_scale(400));
+        if (HasFailure()) return;
+    }
+    // It declines groups with a ray it cannot take, writing nothing: the batch traces those alone.
+    const auto tris = spheres_and_soup(3);
+    const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+    const auto nan = std::nanf("");
+    const std::function<void(Ray<float>&)> kinds[] = {
+        [&](Ray<float>& r) { r.dir.y = 0.0f; }, [&](Ray<float>& r) { r.dir.x = 1e-45f; },
+        [&](Ray<float>& r) { r.dir.y = nan; }, [&](Ray<float>& r) { r.org.x = inf; },
+        [&](Ray<float>& r) { r.dir = {0, 0, 0}; }, [&](Ray<float>& r) { r.tmin = nan; },
+        [&](Ray<float>& r) { r.tmax = nan; }};
+    for (std::size_t kind = 0; kind < std::size(kinds); ++kind)
+        for (std::size_t lane : {0u, 5u, 7u}) {
+            Ray<float> rays[packet_width];
+            for (std::size_t k = 0; k < packet_width; ++k) rays[k] = {{0, 0, 0}, 0.0f, {1.0f, 0.5f - float(k) * 0.2f, -0.3f}, inf};
+            kinds[kind](rays[lane]);
+            bool got[packet_width] = {true, true, true, true, true, true, true, true};
+            EXPECT_FALSE(occluded_hybrid(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, got)) << kind << " " << lane;
+            for (bool b : got) EXPECT_TRUE(b) << "written though declined: kind " << kind;
+        }
+    // And occluded_each, whose groups of incoherent rays take this walk, still names a bad ray among them.
+    std::mt19937 rng(2);
+    std::normal_distribution<float> g;
+    std::vector<Ray<float>> rays;
+    for (int i = 0; i < 200; ++i) rays.push_back({{g(rng), g(rng), g(rng)}, 0.0f, {g(rng), g(rng), g(rng)}, inf});
+    rays[77].org.y = nan;
+    std::vector<int> written(rays.size(), 0);
+    try {
+        occluded_each(mesh, rays.size(), [&](std::size_t i) { return rays[i]; },
+                      [&](std::size_t i, const Ray<float>& r, bool o) {
+                          ++written[i];
+                          EXPECT_EQ(o, occluded(mesh.wide, r)) << "ray " << i;
+                      }, nullptr);
+        ADD_FAILURE() << "no error for the bad ray";
+    } catch (const InputError& e) {
+        EXPECT_EQ(e.index(), 77u);
+    }
+    for (std::size_t i = 0; i < rays.size(); ++i) EXPECT_EQ(written[i], i == 77 ? 0 : 1) << "ray " << i;
+}
+
+TEST_F(PacketTest, SharedMeshesHybridAnyHitEqualsSingleRays) {
+    std::size_t meshes = 0;
+    for (const char* name : {"bunny", "sponza_crytek", "conference"}) {
+        const auto m = load_shared(name);
+        if (!m) continue;
+        ++meshes;
+        const auto tris = m->triangles();
+        const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+        compare_hybrid(mesh, tris, 21, sanitized_scale(2000), false);
+        if (HasFailure()) return;
+    }
+    if (meshes == 0) GTEST_SKIP() << "no shared meshes here (under CI they are required and load_shared throws)";
+}
+
 TEST_F(PacketTest, SharedMeshesCameraRaysEqualSingleRays) {
     std::size_t meshes = 0;
     for (const char* name : {"bunny", "sponza_crytek", "conference"}) {

@@ -478,6 +478,109 @@ BOXWOOD_TARGET_AVX2 void packet_kernel(const WideNode<8>* nodes, const TriangleB
     }
 }
 
+// How few rays a hybrid walk still carries before it hands them to the single-ray kernel (from the node
+// where they are).
+inline constexpr int hybrid_switch = 1;
+
+// Any hit for eight rays of any directions (diffuse bounces, shadow rays from nearby points): a hybrid walk in
+// the manner of Embree's "hybrid" packet kernels (Benthin, Wald, Woop, Ernst, Mark, "Combining Single and
+// Packet-Ray Tracing for Arbitrary Ray Distributions on the Intel MIC Architecture", IEEE TVCG 18(9), 2012).
+// The eight rays walk the tree together while enough of them are active, each child box tested against each
+// ray exactly (a lane per ray; min and max of the two slab distances pick the near and far plane, which with
+// finite reciprocals equals the single-ray kernel's choice by octant, so every ray enters exactly the boxes it
+// would enter alone); a node's fetch and its loop are shared by the rays that reach it. Once no more than
+// hybrid_switch of them are active at a node, each goes on alone from there (wide_kernel_from). At a leaf each
+// active ray runs the single-ray block test. Returns false, doing nothing, when some ray is not finite, has a
+// zero (or subnormal) direction component or a NaN interval (the caller traces those rays alone); otherwise
+// fills occluded[0..8), which is what occluded() gives for each ray.
+BOXWOOD_TARGET_AVX2 inline bool occluded_hybrid_avx2(const WideNode<8>* nodes, const TriangleBlock* blocks,
+                                                const Ray<float>* rays, bool* occluded) {
+    constexpr std::size_t N = 8;
+    __m256 r[8];
+    transpose_rays(rays, r);
+    const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
+    __m256 ok = _mm256_and_ps(_mm256_cmp_ps(r[3], r[3], _CMP_ORD_Q), _mm256_cmp_ps(r[7], r[7], _CMP_ORD_Q));
+    __m256 org[3], inv[3];
+    for (int a = 0; a < 3; ++a) {
+        org[a] = r[a];
+        inv[a] = _mm256_div_ps(one, r[4 + a]);  // WideRay's reciprocals, bit for bit
+        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(r[a], r[a]), zero, _CMP_EQ_OQ));
+        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(r[4 + a], r[4 + a]), zero, _CMP_EQ_OQ));
+        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(inv[a], inv[a]), zero, _CMP_EQ_OQ));
+    }
+    if (_mm256_movemask_ps(ok) != 0xFF) return false;
+    const __m256 tmin = r[3], box_tmax = widen_far(r[7]);
+    alignas(32) float tmin_s[N], tmax_s[N];
+    _mm256_store_ps(tmin_s, tmin);
+    _mm256_store_ps(tmax_s, r[7]);
+    BlockRay br[N];
+    for (std::size_t k = 0; k < N; ++k) {
+        br[k] = BlockRay(WatertightRay<float>(rays[k]));
+        occluded[k] = false;
+    }
+    const __m256 inf = _mm256_set1_ps(std::numeric_limits<float>::infinity());
+    const __m256i empty = _mm256_set1_epi32(-1);
+    struct Entry {
+        std::uint32_t word;
+        unsigned rays;  // the rays that entered this child's box
+    };
+    // Each inner node pushes at most N children over a path of max_tree_depth + 1 nodes.
+    Entry stack[N * (max_tree_depth + 1) + 1];
+    std::size_t size = 0;
+    unsigned live = 0xFFu;  // the rays without a hit yet
+    Entry cur{0, live};
+    for (;;) {
+        const unsigned active = cur.rays & live;
+        if (active && __builtin_popcount(active) <= hybrid_switch) {
+            for (unsigned m = active; m; m &= m - 1) {
+                const unsigned k = unsigned(__builtin_ctz(m));
+                Hit<float> unused;
+                if (wide_avx2::wide_kernel_from<wide_avx2::Lanes<8>, WideNode<8>, true>(nodes, blocks, rays[k], unused,
+                                                                                        nullptr, cur.word)) {
+                    occluded[k] = true;
+                    live &= ~(1u << k);
+                }
+            }
+        } else if (active && !wide::is_leaf(cur.word)) {
+            const WideNode<8>& node = nodes[cur.word];
+            unsigned children = ~unsigned(_mm256_movemask_ps(_mm256_castsi256_ps(
+                                    _mm256_cmpeq_epi32(_mm256_load_si256(reinterpret_cast<const __m256i*>(node.child)), empty)))) &
+                                0xFFu;
+            for (; children; children &= children - 1) {
+                const unsigned l = unsigned(__builtin_ctz(children));
+                __m256 tn = tmin, t1 = inf;
+                for (int a = 0; a < 3; ++a) {
+                    const __m256 t_lo = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.bounds[a][l]), org[a]), inv[a]);
+                    const __m256 t_hi = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.bounds[a + 3][l]), org[a]), inv[a]);
+                    tn = _mm256_max_ps(_mm256_min_ps(t_lo, t_hi), tn);
+                    t1 = _mm256_min_ps(_mm256_max_ps(t_lo, t_hi), t1);
+                }
+                const __m256 tf = _mm256_min_ps(widen_far(t1), box_tmax);
+                const unsigned enter = unsigned(_mm256_movemask_ps(_mm256_cmp_ps(tn, tf, _CMP_LE_OQ))) & active;
+                if (enter) {
+                    wide_avx2::prefetch_child<WideNode<8>>(nodes, blocks, node.child[l]);
+                    stack[size++] = Entry{node.child[l], enter};
+                }
+            }
+        } else if (active) {
+            const std::uint32_t first = wide::leaf_first(cur.word), end = first + wide::leaf_count(cur.word);
+            for (unsigned m = active; m; m &= m - 1) {
+                const unsigned k = unsigned(__builtin_ctz(m));
+                for (std::uint32_t b = first; b < end; ++b) {
+                    __m128 t4, u4, v4;
+                    if (intersect_block_avx2(br[k], blocks[b], tmin_s[k], tmax_s[k], t4, u4, v4)) {
+                        occluded[k] = true;
+                        live &= ~(1u << k);
+                        break;
+                    }
+                }
+            }
+        }
+        if (!live || size == 0) return true;
+        cur = stack[--size];
+    }
+}
+
 }  // namespace detail
 #endif
 
@@ -487,6 +590,17 @@ inline void intersect_packet(const WideNode<8>* nodes, const TriangleBlock* bloc
     detail::packet_kernel<false>(nodes, blocks, p, hits, nullptr);
 #else
     (void)nodes, (void)blocks, (void)p, (void)hits;
+#endif
+}
+
+// Any hit for rays[0..8) of any directions by the hybrid walk (detail::occluded_hybrid_avx2, which says when it
+// declines: then it returns false and writes nothing). Requires packets_supported().
+inline bool occluded_hybrid(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, bool* occluded) {
+#if BOXWOOD_X86
+    return detail::occluded_hybrid_avx2(nodes, blocks, rays, occluded);
+#else
+    (void)nodes, (void)blocks, (void)rays, (void)occluded;
+    return false;
 #endif
 }
 

@@ -77,10 +77,12 @@ BOXWOOD_WIDE_TARGET inline std::uint32_t push_sorted_children(const Node& node, 
     return hits[k - 1].word;
 }
 
-// Closest hit (AnyHit false: fills `hit`, returns false) or any hit (returns whether one was found).
+// Closest hit (AnyHit false: fills `hit`, returns false) or any hit (returns whether one was found), over the
+// subtree under the child word `root` (0: the whole tree; packet.hpp's hybrid any-hit walk hands rays over at
+// inner nodes and leaves).
 template <class L, class Node, bool AnyHit>
-BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blocks, const Ray<float>& ray,
-                                     Hit<float>& hit, TraversalCounters* counters) {
+BOXWOOD_WIDE_TARGET bool wide_kernel_from(const Node* nodes, const TriangleBlock* blocks, const Ray<float>& ray,
+                                          Hit<float>& hit, TraversalCounters* counters, std::uint32_t root) {
     using vf = typename L::vf;
     constexpr std::size_t N = Node::width;
     if (!finite_ray(ray)) return false;
@@ -102,7 +104,7 @@ BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blo
     // N more leave room for the children push_sorted_children sorts in place above the top.
     Entry stack[(N - 1) * (max_tree_depth + 1) + N];
     std::size_t size = 0;
-    std::uint32_t word = 0;  // the root: always an inner node
+    std::uint32_t word = root;
     for (;;) {
         if (!wide::is_leaf(word)) {
             const Node& node = nodes[word];
@@ -159,6 +161,12 @@ BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blo
             }
         }
     }
+}
+
+template <class L, class Node, bool AnyHit>
+BOXWOOD_WIDE_TARGET bool wide_kernel(const Node* nodes, const TriangleBlock* blocks, const Ray<float>& ray,
+                                     Hit<float>& hit, TraversalCounters* counters) {
+    return wide_kernel_from<L, Node, AnyHit>(nodes, blocks, ray, hit, counters, 0);
 }
 
 // Every hit of the ray in (tmin, tmax), appended to `hits` unordered: the traversal of wide_kernel without
