@@ -165,6 +165,32 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, 
 }
 
 // intersect_each (AnyHit false: a Hit per ray) and occluded_each (true: a bool), with the kernel chosen once.
+// Whether the closest-hit hybrid walk (packet.hpp) pays on this batch: it is tried on up to hybrid_sample
+// groups of eight among the batch's first rays that make no packet, and kept when at least hybrid_min_shared
+// of the sample's node visits were shared ones (a node visited by the walk counts once per ray active there;
+// a ray handed to the single-ray kernel counts its own visits). Where rays part at once (diffuse bounces off
+// a scanned object, whose tree is deep and fine: 0.61 on the dragon) the walk costs more than tracing them
+// alone (7% on the dragon); in buildings they travel together (0.76-0.92: conference, Crytek Sponza; and the
+// bunny), and it gains 16-40%. The sample is the batch's first rays, so the choice does not depend on the
+// thread count; results are the same either way but for the prim of an exact tie. The sample is traced again
+// by the batch, so batches under hybrid_min_batch rays (where it would cost over 6%) trace alone.
+inline constexpr std::size_t hybrid_sample = 32;
+inline constexpr std::size_t hybrid_min_batch = 4096;
+inline constexpr double hybrid_min_shared = 0.7;
+template <class RayAt>
+[[nodiscard]] bool hybrid_pays(const WideNode<8>* nodes, const TriangleBlock* blocks, std::size_t count, RayAt& ray_at) {
+    HybridStats stats;
+    for (std::size_t i = 0, groups = 0; i + packet_width <= count && groups < hybrid_sample; i += packet_width) {
+        Ray<float> rays[packet_width];
+        for (std::size_t k = 0; k < packet_width; ++k) rays[k] = ray_at(i + k);
+        Hit<float> hits[packet_width];
+        if (RayPacket p; make_packet(rays, 0.0f, p)) continue;
+        groups += intersect_hybrid(nodes, blocks, rays, hits, &stats);
+    }
+    const double shared = double(stats.rays), total = double(stats.rays + stats.alone);
+    return total == 0.0 || shared >= hybrid_min_shared * total;
+}
+
 template <bool AnyHit, class T, class RayAt, class Write>
 void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write& write, ThreadPool* pool,
                 const BatchOptions& options, std::span<TraversalCounters> counters) {
@@ -176,6 +202,8 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
             const bool packets = options.packets && counters.empty() && packets_supported();
             const float spread = packets ? packet_origin_spread(nodes[0]) : 0.0f;
             using Result = std::conditional_t<AnyHit, bool, Hit<float>>;
+            bool hybrid = packets;
+            if constexpr (!AnyHit) hybrid = packets && count >= hybrid_min_batch && hybrid_pays(nodes, blocks, count, ray_at);
             return each_ray<T>(
                 count, ray_at,
                 [&](const Ray<T>& ray, TraversalCounters* c) {
@@ -191,19 +219,19 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
                     if constexpr (requires { { ray_at.make_packet(i, spread, p) } -> std::same_as<bool>; }) {
                         // The reader makes the packet from its own arrays.
                         made = ray_at.make_packet(i, spread, p);
-                        if (!made && AnyHit)
+                        if (!made)
                             for (std::size_t k = 0; k < packet_width; ++k) rays[k] = ray_at(i + k);
                     } else {
                         for (std::size_t k = 0; k < packet_width; ++k) rays[k] = ray_at(i + k);
                         made = make_packet(rays, spread, p);
                     }
+                    // Rays that make no packet still walk together (the hybrid walk) where it takes them.
                     if constexpr (AnyHit) {
-                        // Rays that make no packet still walk together (the hybrid walk) where it takes them.
                         if (made) occluded_packet(nodes, blocks, p, results);
                         return made || boxwood::occluded_hybrid(nodes, blocks, rays, results);
                     } else {
                         if (made) intersect_packet(nodes, blocks, p, results);
-                        return made;
+                        return made || (hybrid && boxwood::intersect_hybrid(nodes, blocks, rays, results));
                     }
                 },
                 packets, write, pool, options, counters);

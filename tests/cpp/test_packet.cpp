@@ -437,8 +437,8 @@ TEST_F(PacketTest, BatchesGiveTheSameResultsWithPacketsOnAndOff) {
 }
 
 // Groups of eight rays from nearby points in every direction (as diffuse bounces are), with varied intervals:
-// the hybrid any-hit walk gives what occluded() gives for every ray; returns the groups it took.
-std::size_t compare_hybrid(const MeshBvh<float>& mesh, std::span<const Triangle<float>> tris, std::uint32_t seed,
+// the hybrid walks give what occluded() and intersect() give every ray; returns the groups they took.
+std::size_t compare_hybrid(const MeshBvh<float>& mesh, const std::vector<Triangle<float>>& tris, std::uint32_t seed,
                            std::size_t groups, bool oracle) {
     Aabb<float> box;
     for (const auto& t : tris) box.extend(t.bounds());
@@ -464,11 +464,17 @@ std::size_t compare_hybrid(const MeshBvh<float>& mesh, std::span<const Triangle<
             return taken;
         }
         ++taken;
+        Hit<float> hits[packet_width];
+        HybridStats stats;
+        EXPECT_TRUE(intersect_hybrid(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, hits, &stats)) << n;
+        EXPECT_GT(stats.nodes + stats.alone, 0u);
         for (std::size_t k = 0; k < packet_width; ++k) {
+            expect_same_hit(mesh, tris, rays[k], hits[k], intersect(mesh.wide, rays[k]), n * packet_width + k);
+            EXPECT_EQ(hits[k].found(), got[k]) << "group " << n << " ray " << k;
             const bool want = occluded(mesh.wide, rays[k]);
             EXPECT_EQ(got[k], want) << "group " << n << " ray " << k;
             if (oracle) {
-                EXPECT_EQ(want, oracle_intersect(tris, rays[k]).found()) << "group " << n << " ray " << k;
+                EXPECT_EQ(want, oracle_intersect(std::span<const Triangle<float>>(tris), rays[k]).found()) << "group " << n << " ray " << k;
             }
             occluded_seen += want;
             if (::testing::Test::HasFailure()) return taken;
@@ -502,6 +508,10 @@ TEST_F(PacketTest, HybridAnyHitEqualsSingleRaysAndTheOracle) {
             kinds[kind](rays[lane]);
             bool got[packet_width] = {true, true, true, true, true, true, true, true};
             EXPECT_FALSE(occluded_hybrid(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, got)) << kind << " " << lane;
+            Hit<float> hits[packet_width];
+            for (auto& h : hits) h.t = -1.0f;
+            EXPECT_FALSE(intersect_hybrid(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, hits)) << kind << " " << lane;
+            for (const auto& h : hits) EXPECT_EQ(h.t, -1.0f) << "written though declined: kind " << kind;
             for (bool b : got) EXPECT_TRUE(b) << "written though declined: kind " << kind;
         }
     // And occluded_each, whose groups of incoherent rays take this walk, still names a bad ray among them.

@@ -45,6 +45,13 @@ inline constexpr std::size_t packet_width = 8;
 // degrees. Camera rays of neighbouring pixels differ by a small fraction of that.
 inline constexpr float packet_max_spread = 0.03f;
 
+// What a hybrid walk did: the inner nodes it visited together, the rays active at them in all (rays / nodes:
+// how many rays shared each node fetch), and the node visits of the rays it handed to the single-ray kernel.
+struct HybridStats {
+    std::size_t nodes = 0, rays = 0;
+    std::size_t alone = 0;  // the nodes (and leaves) the rays handed over visited alone
+};
+
 // Eight rays as the packet kernels read them: per-ray slab and watertight data in lanes (lane k = ray k), and
 // the packet's intervals.
 struct RayPacket {
@@ -375,6 +382,15 @@ BOXWOOD_TARGET_AVX2 inline float packet_max(__m256 v, unsigned live) {
     return m;
 }
 
+// The smallest of the lanes whose bit is set in live (+inf when none).
+BOXWOOD_TARGET_AVX2 inline float packet_min(__m256 v, unsigned live) {
+    alignas(32) float x[packet_width];
+    _mm256_store_ps(x, v);
+    float m = std::numeric_limits<float>::infinity();
+    for (unsigned k = live; k; k &= k - 1) m = x[__builtin_ctz(k)] < m ? x[__builtin_ctz(k)] : m;
+    return m;
+}
+
 // Closest hit (AnyHit false: fills hits[0..8)) or any hit (fills occluded[0..8)) for a packet from make_packet.
 template <bool AnyHit>
 BOXWOOD_TARGET_AVX2 void packet_kernel(const WideNode<8>* nodes, const TriangleBlock* blocks, const RayPacket& p,
@@ -479,87 +495,157 @@ BOXWOOD_TARGET_AVX2 void packet_kernel(const WideNode<8>* nodes, const TriangleB
 }
 
 // How few rays a hybrid walk still carries before it hands them to the single-ray kernel (from the node
-// where they are).
-inline constexpr int hybrid_switch = 1;
+// where they are), for any hit and for closest hit.
+inline constexpr int hybrid_switch_any = 1;
+inline constexpr int hybrid_switch_closest = 2;
 
-// Any hit for eight rays of any directions (diffuse bounces, shadow rays from nearby points): a hybrid walk in
-// the manner of Embree's "hybrid" packet kernels (Benthin, Wald, Woop, Ernst, Mark, "Combining Single and
-// Packet-Ray Tracing for Arbitrary Ray Distributions on the Intel MIC Architecture", IEEE TVCG 18(9), 2012).
-// The eight rays walk the tree together while enough of them are active, each child box tested against each
-// ray exactly (a lane per ray; min and max of the two slab distances pick the near and far plane, which with
-// finite reciprocals equals the single-ray kernel's choice by octant, so every ray enters exactly the boxes it
-// would enter alone); a node's fetch and its loop are shared by the rays that reach it. Once no more than
-// hybrid_switch of them are active at a node, each goes on alone from there (wide_kernel_from). At a leaf each
-// active ray runs the single-ray block test. Returns false, doing nothing, when some ray is not finite, has a
-// zero (or subnormal) direction component or a NaN interval (the caller traces those rays alone); otherwise
-// fills occluded[0..8), which is what occluded() gives for each ray.
-BOXWOOD_TARGET_AVX2 inline bool occluded_hybrid_avx2(const WideNode<8>* nodes, const TriangleBlock* blocks,
-                                                const Ray<float>* rays, bool* occluded) {
-    constexpr std::size_t N = 8;
+// Eight rays as the hybrid walks read them: per-lane slab data (WideRay's, bit for bit), intervals, and each
+// ray's block-test broadcasts.
+struct HybridRays {
+    __m256 org[3], inv[3], tmin, tmax;
+    alignas(32) float tmin_s[packet_width];
+    BlockRay br[packet_width];
+};
+
+// Fills h from rays[0..8), or returns false when some ray is not finite, has a zero (or subnormal) direction
+// component or a NaN tmin or tmax (every bad ray among them: the caller traces those alone and checks them).
+BOXWOOD_TARGET_AVX2 inline bool hybrid_rays(const Ray<float>* rays, HybridRays& h) {
     __m256 r[8];
     transpose_rays(rays, r);
     const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
     __m256 ok = _mm256_and_ps(_mm256_cmp_ps(r[3], r[3], _CMP_ORD_Q), _mm256_cmp_ps(r[7], r[7], _CMP_ORD_Q));
-    __m256 org[3], inv[3];
     for (int a = 0; a < 3; ++a) {
-        org[a] = r[a];
-        inv[a] = _mm256_div_ps(one, r[4 + a]);  // WideRay's reciprocals, bit for bit
+        h.org[a] = r[a];
+        h.inv[a] = _mm256_div_ps(one, r[4 + a]);
         ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(r[a], r[a]), zero, _CMP_EQ_OQ));
         ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(r[4 + a], r[4 + a]), zero, _CMP_EQ_OQ));
-        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(inv[a], inv[a]), zero, _CMP_EQ_OQ));
+        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(h.inv[a], h.inv[a]), zero, _CMP_EQ_OQ));
     }
     if (_mm256_movemask_ps(ok) != 0xFF) return false;
-    const __m256 tmin = r[3], box_tmax = widen_far(r[7]);
-    alignas(32) float tmin_s[N], tmax_s[N];
-    _mm256_store_ps(tmin_s, tmin);
-    _mm256_store_ps(tmax_s, r[7]);
-    BlockRay br[N];
-    for (std::size_t k = 0; k < N; ++k) {
-        br[k] = BlockRay(WatertightRay<float>(rays[k]));
-        occluded[k] = false;
+    h.tmin = r[3];
+    h.tmax = r[7];
+    _mm256_store_ps(h.tmin_s, r[3]);
+    for (std::size_t k = 0; k < packet_width; ++k) h.br[k] = BlockRay(WatertightRay<float>(rays[k]));
+    return true;
+}
+
+// The rays (bit k for ray k) that enter child l of the node, each tested exactly as the single-ray kernel
+// tests it (with finite reciprocals, min and max of the two slab distances are its octant's near and far
+// ones); tn their entry distances. box_tmax: each ray's tmax, widened.
+BOXWOOD_TARGET_AVX2 inline unsigned hybrid_enter(const WideNode<8>& node, unsigned l, const HybridRays& h, __m256 box_tmax,
+                                                 __m256& tn) {
+    tn = h.tmin;
+    __m256 t1 = _mm256_set1_ps(std::numeric_limits<float>::infinity());
+    for (int a = 0; a < 3; ++a) {
+        const __m256 t_lo = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.bounds[a][l]), h.org[a]), h.inv[a]);
+        const __m256 t_hi = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.bounds[a + 3][l]), h.org[a]), h.inv[a]);
+        tn = _mm256_max_ps(_mm256_min_ps(t_lo, t_hi), tn);
+        t1 = _mm256_min_ps(_mm256_max_ps(t_lo, t_hi), t1);
     }
-    const __m256 inf = _mm256_set1_ps(std::numeric_limits<float>::infinity());
-    const __m256i empty = _mm256_set1_epi32(-1);
+    const __m256 tf = _mm256_min_ps(widen_far(t1), box_tmax);
+    return unsigned(_mm256_movemask_ps(_mm256_cmp_ps(tn, tf, _CMP_LE_OQ)));
+}
+
+// The lanes of a node that hold a child.
+BOXWOOD_TARGET_AVX2 inline unsigned node_children(const WideNode<8>& node) {
+    const __m256i words = _mm256_load_si256(reinterpret_cast<const __m256i*>(node.child));
+    return ~unsigned(_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(words, _mm256_set1_epi32(-1))))) & 0xFFu;
+}
+
+// The hybrid walk for eight rays of any directions (diffuse bounces, shadow rays from nearby points), in the
+// manner of Embree's "hybrid" packet kernels (Benthin, Wald, Woop, Ernst, Mark, "Combining Single and
+// Packet-Ray Tracing for Arbitrary Ray Distributions on the Intel MIC Architecture", IEEE TVCG 18(9), 2012).
+// The eight rays walk the tree together while enough of them are active, each child box tested against each
+// ray exactly (hybrid_enter: every ray enters exactly the boxes it would enter alone), so a node's fetch and
+// its loop are shared by the rays that reach it; for closest hit each pushed child keeps the rays' entry
+// distances, and a ray drops it when popped once its own tmax has passed them. Once no more than
+// hybrid_switch_any (or _closest) rays are active at a node, each goes on alone from there (wide_kernel_from). At a leaf each
+// active ray runs the single-ray block test. So each ray gets what occluded() / intersect() give it (the prim
+// too but between exact ties of t). Any hit pushes a node's children in lane order; closest hit pushes them
+// farthest first by the smallest entry distance of the rays that enter each.
+// Any hit (AnyHit: fills occluded[0..8)) or closest hit (fills hits[0..8)); returns false, writing nothing,
+// where hybrid_rays declines.
+template <bool AnyHit>
+BOXWOOD_TARGET_AVX2 bool hybrid_kernel(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays,
+                                       Hit<float>* hits, bool* occluded, HybridStats* stats = nullptr) {
+    constexpr std::size_t N = packet_width;
+    HybridRays h;
+    if (!hybrid_rays(rays, h)) return false;
+    alignas(32) float tmax_s[N];
+    _mm256_store_ps(tmax_s, h.tmax);
+    for (std::size_t k = 0; k < N; ++k) {
+        if constexpr (AnyHit) occluded[k] = false;
+        else hits[k] = {};
+    }
+    __m256 box_tmax = widen_far(h.tmax);
+    // A child and the rays that entered it; for closest hit also their entry distances, so that each ray
+    // drops it once its own tmax has passed them.
     struct Entry {
         std::uint32_t word;
-        unsigned rays;  // the rays that entered this child's box
+        unsigned rays;
     };
     // Each inner node pushes at most N children over a path of max_tree_depth + 1 nodes.
-    Entry stack[N * (max_tree_depth + 1) + 1];
+    constexpr std::size_t capacity = N * (max_tree_depth + 1) + 1;
+    Entry stack[capacity];
+    struct Distances {
+        alignas(32) float t[N];
+    };
+    Distances tn_stack[AnyHit ? 1 : capacity];
+    float keys[AnyHit ? 1 : capacity];
     std::size_t size = 0;
-    unsigned live = 0xFFu;  // the rays without a hit yet
+    unsigned live = 0xFFu;  // any hit: the rays without a hit yet
     Entry cur{0, live};
+    __m256 cur_tn = h.tmin;
     for (;;) {
-        const unsigned active = cur.rays & live;
-        if (active && __builtin_popcount(active) <= hybrid_switch) {
+        unsigned active = cur.rays & live;
+        if constexpr (!AnyHit) active &= unsigned(_mm256_movemask_ps(_mm256_cmp_ps(cur_tn, box_tmax, _CMP_LE_OQ)));
+        if (active && __builtin_popcount(active) <= (AnyHit ? hybrid_switch_any : hybrid_switch_closest)) {
+            // The rest of this subtree for each ray alone.
             for (unsigned m = active; m; m &= m - 1) {
                 const unsigned k = unsigned(__builtin_ctz(m));
-                Hit<float> unused;
-                if (wide_avx2::wide_kernel_from<wide_avx2::Lanes<8>, WideNode<8>, true>(nodes, blocks, rays[k], unused,
-                                                                                        nullptr, cur.word)) {
-                    occluded[k] = true;
-                    live &= ~(1u << k);
+                Ray<float> ray = rays[k];
+                ray.tmax = tmax_s[k];
+                Hit<float> hit;
+                TraversalCounters alone;
+                const bool any = wide_avx2::wide_kernel_from<wide_avx2::Lanes<8>, WideNode<8>, AnyHit>(
+                    nodes, blocks, ray, hit, stats ? &alone : nullptr, cur.word);
+                if (stats) stats->alone += alone.nodes_visited;
+                if constexpr (AnyHit) {
+                    if (any) occluded[k] = true, live &= ~(1u << k);
+                } else if (hit.found()) {
+                    hits[k] = hit;
+                    tmax_s[k] = hit.t;
                 }
+            }
+            if constexpr (!AnyHit) {
+                h.tmax = _mm256_load_ps(tmax_s);
+                box_tmax = widen_far(h.tmax);
             }
         } else if (active && !wide::is_leaf(cur.word)) {
             const WideNode<8>& node = nodes[cur.word];
-            unsigned children = ~unsigned(_mm256_movemask_ps(_mm256_castsi256_ps(
-                                    _mm256_cmpeq_epi32(_mm256_load_si256(reinterpret_cast<const __m256i*>(node.child)), empty)))) &
-                                0xFFu;
-            for (; children; children &= children - 1) {
+            if (stats) ++stats->nodes, stats->rays += unsigned(__builtin_popcount(active));
+            const std::size_t first_child = size;
+            for (unsigned children = node_children(node); children; children &= children - 1) {
                 const unsigned l = unsigned(__builtin_ctz(children));
-                __m256 tn = tmin, t1 = inf;
-                for (int a = 0; a < 3; ++a) {
-                    const __m256 t_lo = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.bounds[a][l]), org[a]), inv[a]);
-                    const __m256 t_hi = _mm256_mul_ps(_mm256_sub_ps(_mm256_set1_ps(node.bounds[a + 3][l]), org[a]), inv[a]);
-                    tn = _mm256_max_ps(_mm256_min_ps(t_lo, t_hi), tn);
-                    t1 = _mm256_min_ps(_mm256_max_ps(t_lo, t_hi), t1);
-                }
-                const __m256 tf = _mm256_min_ps(widen_far(t1), box_tmax);
-                const unsigned enter = unsigned(_mm256_movemask_ps(_mm256_cmp_ps(tn, tf, _CMP_LE_OQ))) & active;
-                if (enter) {
-                    wide_avx2::prefetch_child<WideNode<8>>(nodes, blocks, node.child[l]);
+                __m256 tn;
+                const unsigned enter = hybrid_enter(node, l, h, box_tmax, tn) & active;
+                if (!enter) continue;
+                wide_avx2::prefetch_child<WideNode<8>>(nodes, blocks, node.child[l]);
+                if constexpr (AnyHit) {
                     stack[size++] = Entry{node.child[l], enter};
+                } else {
+                    // Nearest last (popped first), by the smallest entry distance of the rays that enter:
+                    // insertion into the children pushed so far from this node.
+                    const float key = packet_min(tn, enter);
+                    std::size_t j = size++;
+                    for (; j > first_child && keys[j - 1] < key; --j) {
+                        stack[j] = stack[j - 1];
+                        tn_stack[j] = tn_stack[j - 1];
+                        keys[j] = keys[j - 1];
+                    }
+                    stack[j] = Entry{node.child[l], enter};
+                    _mm256_store_ps(tn_stack[j].t, tn);
+                    keys[j] = key;
                 }
             }
         } else if (active) {
@@ -568,16 +654,33 @@ BOXWOOD_TARGET_AVX2 inline bool occluded_hybrid_avx2(const WideNode<8>* nodes, c
                 const unsigned k = unsigned(__builtin_ctz(m));
                 for (std::uint32_t b = first; b < end; ++b) {
                     __m128 t4, u4, v4;
-                    if (intersect_block_avx2(br[k], blocks[b], tmin_s[k], tmax_s[k], t4, u4, v4)) {
+                    const unsigned hit = intersect_block_avx2(h.br[k], blocks[b], h.tmin_s[k], tmax_s[k], t4, u4, v4);
+                    if (!hit) continue;
+                    if constexpr (AnyHit) {
                         occluded[k] = true;
                         live &= ~(1u << k);
                         break;
+                    } else {
+                        BlockHits bh;
+                        bh.mask = hit;
+                        _mm_storeu_ps(bh.t, t4);
+                        _mm_storeu_ps(bh.u, u4);
+                        _mm_storeu_ps(bh.v, v4);
+                        const unsigned l = bh.nearest();
+                        tmax_s[k] = bh.t[l];
+                        hits[k] = Hit<float>{bh.t[l], blocks[b].prim[l], bh.u[l], bh.v[l]};
                     }
                 }
             }
+            if constexpr (!AnyHit) {
+                h.tmax = _mm256_load_ps(tmax_s);
+                box_tmax = widen_far(h.tmax);
+            }
         }
         if (!live || size == 0) return true;
-        cur = stack[--size];
+        --size;
+        cur = stack[size];
+        if constexpr (!AnyHit) cur_tn = _mm256_load_ps(tn_stack[size].t);
     }
 }
 
@@ -593,13 +696,25 @@ inline void intersect_packet(const WideNode<8>* nodes, const TriangleBlock* bloc
 #endif
 }
 
-// Any hit for rays[0..8) of any directions by the hybrid walk (detail::occluded_hybrid_avx2, which says when it
+// Any hit for rays[0..8) of any directions by the hybrid walk (detail::hybrid_kernel, which says when it
 // declines: then it returns false and writes nothing). Requires packets_supported().
 inline bool occluded_hybrid(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, bool* occluded) {
 #if BOXWOOD_X86
-    return detail::occluded_hybrid_avx2(nodes, blocks, rays, occluded);
+    return detail::hybrid_kernel<true>(nodes, blocks, rays, nullptr, occluded);
 #else
     (void)nodes, (void)blocks, (void)rays, (void)occluded;
+    return false;
+#endif
+}
+
+// The same walk for closest hits into hits[0..8) (what intersect() gives each ray, its prim too but between
+// exact ties of t), or false.
+inline bool intersect_hybrid(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, Hit<float>* hits,
+                             HybridStats* stats = nullptr) {
+#if BOXWOOD_X86
+    return detail::hybrid_kernel<false>(nodes, blocks, rays, hits, nullptr, stats);
+#else
+    (void)nodes, (void)blocks, (void)rays, (void)hits, (void)stats;
     return false;
 #endif
 }
