@@ -128,8 +128,9 @@ void occluded_batch(const MeshBvh<T>& mesh, std::span<const Ray<T>> rays, std::s
 namespace detail {
 // The loop of intersect_each / occluded_each: trace(ray, counters) for every good ray, write(i, ray, result);
 // the first bad ray's index is kept (the smallest, whatever the threads) and thrown after the batch. With
-// `packets`, each chunk is taken eight rays at a time and packet(i, results) tries rays [i, i + 8) as one
-// packet (returning false when they do not make one, and then they go alone); it must refuse any bad ray.
+// `packets`, each chunk is taken eight rays at a time and packet(i, results, hybrid) tries rays [i, i + 8) as
+// one packet or one hybrid walk (packet.hpp; `hybrid` is the chunk's HybridChoice), returning false when
+// they take neither, and then they go alone; it must refuse any bad ray.
 template <class T, class RayAt, class Trace, class Packet, class Write>
 void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, bool packets, Write& write,
               ThreadPool* pool, const BatchOptions& options, std::span<TraversalCounters> counters) {
@@ -148,12 +149,13 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, 
         while (i < seen && !first_bad.compare_exchange_weak(seen, i, std::memory_order_relaxed)) {}
     };
     parallel_for(pool, 0, count, options.chunk, [&](std::size_t b, std::size_t e) {
+        HybridChoice hybrid;  // per chunk, so that the choice does not depend on the thread count
         for_each_group(b, e, packets, [&](std::size_t i) {
             // A packet is only ever made of good rays (make_packet checks them in lanes), so the rays of a
             // packet need no check of their own (it was a tenth of a camera ray's time); the others are
             // checked one by one.
             Result results[packet_width];
-            if (packet(i, results)) {
+            if (packet(i, results, hybrid)) {
                 for (std::size_t k = 0; k < packet_width; ++k) write(i + k, ray_at(i + k), results[k]);
                 return true;
             }
@@ -165,32 +167,6 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, 
 }
 
 // intersect_each (AnyHit false: a Hit per ray) and occluded_each (true: a bool), with the kernel chosen once.
-// Whether the closest-hit hybrid walk (packet.hpp) pays on this batch: it is tried on up to hybrid_sample
-// groups of eight among the batch's first rays that make no packet, and kept when at least hybrid_min_shared
-// of the sample's node visits were shared ones (a node visited by the walk counts once per ray active there;
-// a ray handed to the single-ray kernel counts its own visits). Where rays part at once (diffuse bounces off
-// a scanned object, whose tree is deep and fine: 0.61 on the dragon) the walk costs more than tracing them
-// alone (7% on the dragon); in buildings they travel together (0.76-0.92: conference, Crytek Sponza; and the
-// bunny), and it gains 16-40%. The sample is the batch's first rays, so the choice does not depend on the
-// thread count; results are the same either way but for the prim of an exact tie. The sample is traced again
-// by the batch, so batches under hybrid_min_batch rays (where it would cost over 6%) trace alone.
-inline constexpr std::size_t hybrid_sample = 32;
-inline constexpr std::size_t hybrid_min_batch = 4096;
-inline constexpr double hybrid_min_shared = 0.7;
-template <class RayAt>
-[[nodiscard]] bool hybrid_pays(const WideNode<8>* nodes, const TriangleBlock* blocks, std::size_t count, RayAt& ray_at) {
-    HybridStats stats;
-    for (std::size_t i = 0, groups = 0; i + packet_width <= count && groups < hybrid_sample; i += packet_width) {
-        Ray<float> rays[packet_width];
-        for (std::size_t k = 0; k < packet_width; ++k) rays[k] = ray_at(i + k);
-        Hit<float> hits[packet_width];
-        if (RayPacket p; make_packet(rays, 0.0f, p)) continue;
-        groups += intersect_hybrid(nodes, blocks, rays, hits, &stats);
-    }
-    const double shared = double(stats.rays), total = double(stats.rays + stats.alone);
-    return total == 0.0 || shared >= hybrid_min_shared * total;
-}
-
 template <bool AnyHit, class T, class RayAt, class Write>
 void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write& write, ThreadPool* pool,
                 const BatchOptions& options, std::span<TraversalCounters> counters) {
@@ -202,8 +178,6 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
             const bool packets = options.packets && counters.empty() && packets_supported();
             const float spread = packets ? packet_origin_spread(nodes[0]) : 0.0f;
             using Result = std::conditional_t<AnyHit, bool, Hit<float>>;
-            bool hybrid = packets;
-            if constexpr (!AnyHit) hybrid = packets && count >= hybrid_min_batch && hybrid_pays(nodes, blocks, count, ray_at);
             return each_ray<T>(
                 count, ray_at,
                 [&](const Ray<T>& ray, TraversalCounters* c) {
@@ -212,7 +186,7 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
                     if constexpr (AnyHit) return any;
                     else return hit;
                 },
-                [&](std::size_t i, Result* results) {
+                [&](std::size_t i, Result* results, HybridChoice& hybrid) {
                     RayPacket p;
                     Ray<T> rays[packet_width];
                     bool made;
@@ -231,7 +205,7 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
                         return made || boxwood::occluded_hybrid(nodes, blocks, rays, results);
                     } else {
                         if (made) intersect_packet(nodes, blocks, p, results);
-                        return made || (hybrid && boxwood::intersect_hybrid(nodes, blocks, rays, results));
+                        return made || hybrid.intersect(nodes, blocks, rays, results);
                     }
                 },
                 packets, write, pool, options, counters);
@@ -244,7 +218,7 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
             if constexpr (AnyHit) return occluded(mesh.bvh, tris, ray, c);
             else return intersect(mesh.bvh, tris, ray, c);
         },
-        [](std::size_t, auto*) { return false; }, false, write, pool, options, counters);
+        [](std::size_t, auto*, HybridChoice&) { return false; }, false, write, pool, options, counters);
 }
 }  // namespace detail
 

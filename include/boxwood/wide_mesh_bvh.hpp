@@ -208,12 +208,14 @@ void intersect_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> r
         if (!bvh.empty()) kernel(bvh.nodes.data(), bvh.blocks.data(), rays[i], hits[i], c);
     };
     parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
+        [[maybe_unused]] HybridChoice hybrid;  // per chunk (packet.hpp)
         for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
             if constexpr (std::is_same_v<Node, WideNode<8>>) {
                 if (RayPacket p; make_packet(&rays[i], spread, p)) {
                     intersect_packet(bvh.nodes.data(), bvh.blocks.data(), p, &hits[i]);
                     return true;
                 }
+                if (hybrid.intersect(bvh.nodes.data(), bvh.blocks.data(), &rays[i], &hits[i])) return true;
             }
             for (std::size_t k = i; k < i + packet_width; ++k) single(k);
             return false;

@@ -719,6 +719,31 @@ inline bool intersect_hybrid(const WideNode<8>* nodes, const TriangleBlock* bloc
 #endif
 }
 
+// Whether a chunk of a closest-hit batch walks its incoherent groups together: the chunk's first
+// hybrid_sample groups that make no packet take the hybrid walk, and the rest of the chunk keeps it when at
+// least hybrid_min_shared of those groups' node visits were shared ones (a node the walk visits counts once
+// per ray active there; a ray handed to the single-ray kernel counts its own visits). Where rays part at once
+// (diffuse bounces off a scanned object, whose tree is deep and fine: 0.61 on the dragon) the walk costs more
+// than tracing them alone (7% there); in buildings they travel together (0.76-0.92 on the conference room and
+// Crytek Sponza) and it gains up to 40%. Results are the same either way (but for the prim of an exact tie).
+// Any hit takes the walk throughout: it never measured slower.
+inline constexpr std::size_t hybrid_sample = 4;
+inline constexpr double hybrid_min_shared = 0.7;
+struct HybridChoice {
+    HybridStats stats;
+    std::size_t tried = 0;
+    bool on = true;
+    // intersect_hybrid while the choice is on, learning from the sample; false when the rays go alone.
+    bool intersect(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, Hit<float>* hits) {
+        if (!on) return false;
+        const bool sampling = tried < hybrid_sample;
+        if (!intersect_hybrid(nodes, blocks, rays, hits, sampling ? &stats : nullptr)) return false;
+        if (sampling && ++tried == hybrid_sample)
+            on = double(stats.rays) >= hybrid_min_shared * double(stats.rays + stats.alone);
+        return true;
+    }
+};
+
 // Any hit for each ray of a packet into occluded[0..8). Requires packets_supported().
 inline void occluded_packet(const WideNode<8>* nodes, const TriangleBlock* blocks, const RayPacket& p, bool* occluded) {
 #if BOXWOOD_X86
