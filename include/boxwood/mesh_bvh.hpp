@@ -202,10 +202,10 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
                     // Rays that make no packet still walk together (the hybrid walk) where it takes them.
                     if constexpr (AnyHit) {
                         if (made) occluded_packet(nodes, blocks, p, results);
-                        return made || boxwood::occluded_hybrid(nodes, blocks, rays, results);
+                        return made || hybrid.occluded(nodes, blocks, rays, hybrid_origin_spread * spread, results);
                     } else {
                         if (made) intersect_packet(nodes, blocks, p, results);
-                        return made || hybrid.intersect(nodes, blocks, rays, results);
+                        return made || hybrid.intersect(nodes, blocks, rays, hybrid_origin_spread * spread, results);
                     }
                 },
                 packets, write, pool, options, counters);

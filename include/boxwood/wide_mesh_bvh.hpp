@@ -215,7 +215,7 @@ void intersect_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> r
                     intersect_packet(bvh.nodes.data(), bvh.blocks.data(), p, &hits[i]);
                     return true;
                 }
-                if (hybrid.intersect(bvh.nodes.data(), bvh.blocks.data(), &rays[i], &hits[i])) return true;
+                if (hybrid.intersect(bvh.nodes.data(), bvh.blocks.data(), &rays[i], hybrid_origin_spread * spread, &hits[i])) return true;
             }
             for (std::size_t k = i; k < i + packet_width; ++k) single(k);
             return false;
@@ -239,6 +239,7 @@ void occluded_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> ra
         result[i] = !bvh.empty() && kernel(bvh.nodes.data(), bvh.blocks.data(), rays[i], unused, c);
     };
     parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
+        [[maybe_unused]] HybridChoice hybrid;  // per chunk (packet.hpp)
         for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
             if constexpr (std::is_same_v<Node, WideNode<8>>) {
                 if (RayPacket p; make_packet(&rays[i], spread, p)) {
@@ -246,7 +247,7 @@ void occluded_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> ra
                     return true;
                 }
                 // Incoherent rays still walk together where the hybrid walk takes them (packet.hpp).
-                if (occluded_hybrid(bvh.nodes.data(), bvh.blocks.data(), &rays[i], &result[i])) return true;
+                if (hybrid.occluded(bvh.nodes.data(), bvh.blocks.data(), &rays[i], hybrid_origin_spread * spread, &result[i])) return true;
             }
             for (std::size_t k = i; k < i + packet_width; ++k) single(k);
             return false;

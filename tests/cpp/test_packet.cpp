@@ -466,7 +466,7 @@ std::size_t compare_hybrid(const MeshBvh<float>& mesh, const std::vector<Triangl
         ++taken;
         Hit<float> hits[packet_width];
         HybridStats stats;
-        EXPECT_TRUE(intersect_hybrid(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, hits, &stats)) << n;
+        EXPECT_TRUE(intersect_hybrid(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, hits, inf, &stats)) << n;
         EXPECT_GT(stats.nodes + stats.alone, 0u);
         for (std::size_t k = 0; k < packet_width; ++k) {
             expect_same_hit(mesh, tris, rays[k], hits[k], intersect(mesh.wide, rays[k]), n * packet_width + k);

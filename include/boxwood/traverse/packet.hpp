@@ -508,8 +508,9 @@ struct HybridRays {
 };
 
 // Fills h from rays[0..8), or returns false when some ray is not finite, has a zero (or subnormal) direction
-// component or a NaN tmin or tmax (every bad ray among them: the caller traces those alone and checks them).
-BOXWOOD_TARGET_AVX2 inline bool hybrid_rays(const Ray<float>* rays, HybridRays& h) {
+// component or a NaN tmin or tmax (every bad ray among them: the caller traces those alone and checks them),
+// or when their origins lie more than max_origin_spread apart on some axis (rays from far apart share little).
+BOXWOOD_TARGET_AVX2 inline bool hybrid_rays(const Ray<float>* rays, float max_origin_spread, HybridRays& h) {
     __m256 r[8];
     transpose_rays(rays, r);
     const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
@@ -522,6 +523,8 @@ BOXWOOD_TARGET_AVX2 inline bool hybrid_rays(const Ray<float>* rays, HybridRays& 
         ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(h.inv[a], h.inv[a]), zero, _CMP_EQ_OQ));
     }
     if (_mm256_movemask_ps(ok) != 0xFF) return false;
+    for (int a = 0; a < 3; ++a)
+        if (!(hmax(r[a]) - hmin(r[a]) <= max_origin_spread)) return false;
     h.tmin = r[3];
     h.tmax = r[7];
     _mm256_store_ps(h.tmin_s, r[3]);
@@ -567,10 +570,10 @@ BOXWOOD_TARGET_AVX2 inline unsigned node_children(const WideNode<8>& node) {
 // where hybrid_rays declines.
 template <bool AnyHit>
 BOXWOOD_TARGET_AVX2 bool hybrid_kernel(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays,
-                                       Hit<float>* hits, bool* occluded, HybridStats* stats = nullptr) {
+                                       float max_origin_spread, Hit<float>* hits, bool* occluded, HybridStats* stats) {
     constexpr std::size_t N = packet_width;
     HybridRays h;
-    if (!hybrid_rays(rays, h)) return false;
+    if (!hybrid_rays(rays, max_origin_spread, h)) return false;
     alignas(32) float tmax_s[N];
     _mm256_store_ps(tmax_s, h.tmax);
     for (std::size_t k = 0; k < N; ++k) {
@@ -698,11 +701,12 @@ inline void intersect_packet(const WideNode<8>* nodes, const TriangleBlock* bloc
 
 // Any hit for rays[0..8) of any directions by the hybrid walk (detail::hybrid_kernel, which says when it
 // declines: then it returns false and writes nothing). Requires packets_supported().
-inline bool occluded_hybrid(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, bool* occluded) {
+inline bool occluded_hybrid(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, bool* occluded,
+                            float max_origin_spread = std::numeric_limits<float>::infinity(), HybridStats* stats = nullptr) {
 #if BOXWOOD_X86
-    return detail::hybrid_kernel<true>(nodes, blocks, rays, nullptr, occluded);
+    return detail::hybrid_kernel<true>(nodes, blocks, rays, max_origin_spread, nullptr, occluded, stats);
 #else
-    (void)nodes, (void)blocks, (void)rays, (void)occluded;
+    (void)nodes, (void)blocks, (void)rays, (void)occluded, (void)max_origin_spread, (void)stats;
     return false;
 #endif
 }
@@ -710,37 +714,50 @@ inline bool occluded_hybrid(const WideNode<8>* nodes, const TriangleBlock* block
 // The same walk for closest hits into hits[0..8) (what intersect() gives each ray, its prim too but between
 // exact ties of t), or false.
 inline bool intersect_hybrid(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, Hit<float>* hits,
-                             HybridStats* stats = nullptr) {
+                             float max_origin_spread = std::numeric_limits<float>::infinity(), HybridStats* stats = nullptr) {
 #if BOXWOOD_X86
-    return detail::hybrid_kernel<false>(nodes, blocks, rays, hits, nullptr, stats);
+    return detail::hybrid_kernel<false>(nodes, blocks, rays, max_origin_spread, hits, nullptr, stats);
 #else
-    (void)nodes, (void)blocks, (void)rays, (void)hits, (void)stats;
+    (void)nodes, (void)blocks, (void)rays, (void)hits, (void)max_origin_spread, (void)stats;
     return false;
 #endif
 }
 
-// Whether a chunk of a closest-hit batch walks its incoherent groups together: the chunk's first
+// Whether a chunk of a batch walks its incoherent groups together: the chunk's first
 // hybrid_sample groups that make no packet take the hybrid walk, and the rest of the chunk keeps it when at
 // least hybrid_min_shared of those groups' node visits were shared ones (a node the walk visits counts once
 // per ray active there; a ray handed to the single-ray kernel counts its own visits). Where rays part at once
 // (diffuse bounces off a scanned object, whose tree is deep and fine: 0.61 on the dragon) the walk costs more
-// than tracing them alone (7% there); in buildings they travel together (0.76-0.92 on the conference room and
-// Crytek Sponza) and it gains up to 40%. Results are the same either way (but for the prim of an exact tie).
-// Any hit takes the walk throughout: it never measured slower.
+// than tracing them alone (7% there, closest hit), and random rays (origins anywhere) share little (0.19-0.43;
+// any hit lost 5-18% there); in buildings diffuse rays travel together (0.95-0.96 on the conference room and
+// Crytek Sponza) and it gains 30-50%. Results are the same either way (but for the prim of an exact tie).
 inline constexpr std::size_t hybrid_sample = 4;
+// Groups whose origins lie further apart than this many packet spreads (a 64th of the scene each: so an 8th
+// of the scene) go alone without trying (random rays, whose origins are anywhere).
+inline constexpr float hybrid_origin_spread = 8.0f;
 inline constexpr double hybrid_min_shared = 0.7;
 struct HybridChoice {
     HybridStats stats;
     std::size_t tried = 0;
     bool on = true;
-    // intersect_hybrid while the choice is on, learning from the sample; false when the rays go alone.
-    bool intersect(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, Hit<float>* hits) {
-        if (!on) return false;
-        const bool sampling = tried < hybrid_sample;
-        if (!intersect_hybrid(nodes, blocks, rays, hits, sampling ? &stats : nullptr)) return false;
-        if (sampling && ++tried == hybrid_sample)
+    // intersect_hybrid / occluded_hybrid while the choice is on, learning from the sample; false when the rays
+    // go alone.
+    // The origins may lie max_origin_spread apart (the batches allow hybrid_origin_spread times a packet's).
+    bool intersect(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, float max_origin_spread,
+                   Hit<float>* hits) {
+        return on && learn(intersect_hybrid(nodes, blocks, rays, hits, max_origin_spread, sampling() ? &stats : nullptr));
+    }
+    bool occluded(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, float max_origin_spread,
+                  bool* result) {
+        return on && learn(occluded_hybrid(nodes, blocks, rays, result, max_origin_spread, sampling() ? &stats : nullptr));
+    }
+
+private:
+    [[nodiscard]] bool sampling() const { return tried < hybrid_sample; }
+    bool learn(bool walked) {
+        if (walked && sampling() && ++tried == hybrid_sample)
             on = double(stats.rays) >= hybrid_min_shared * double(stats.rays + stats.alone);
-        return true;
+        return walked;
     }
 };
 
