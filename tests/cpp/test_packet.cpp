@@ -534,28 +534,31 @@ TEST_F(PacketTest, HybridAnyHitEqualsSingleRaysAndTheOracle) {
     for (std::size_t i = 0; i < rays.size(); ++i) EXPECT_EQ(written[i], i == 77 ? 0 : 1) << "ray " << i;
 }
 
-TEST_F(PacketTest, SharedMeshesHybridAnyHitEqualsSingleRays) {
+// f(name, triangles, mesh) for each of the shared meshes the packet tests use that is here (under CI they
+// are required and load_shared throws); how many there were. Stops after a failure.
+template <class F>
+std::size_t for_shared_meshes(F&& f) {
     std::size_t meshes = 0;
     for (const char* name : {"bunny", "sponza_crytek", "conference"}) {
         const auto m = load_shared(name);
         if (!m) continue;
         ++meshes;
-        const auto tris = m->triangles();
-        const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
-        compare_hybrid(mesh, tris, 21, sanitized_scale(2000), false);
-        if (HasFailure()) return;
+        const std::vector<Triangle<float>> tris = m->triangles();
+        f(name, tris, build_mesh_bvh<float>(tris));
+        if (::testing::Test::HasFailure()) break;
     }
+    return meshes;
+}
+
+TEST_F(PacketTest, SharedMeshesHybridAnyHitEqualsSingleRays) {
+    const std::size_t meshes = for_shared_meshes([](const char*, const auto& tris, const MeshBvh<float>& mesh) {
+        compare_hybrid(mesh, tris, 21, sanitized_scale(2000), false);
+    });
     if (meshes == 0) GTEST_SKIP() << "no shared meshes here (under CI they are required and load_shared throws)";
 }
 
 TEST_F(PacketTest, SharedMeshesCameraRaysEqualSingleRays) {
-    std::size_t meshes = 0;
-    for (const char* name : {"bunny", "sponza_crytek", "conference"}) {
-        const auto m = load_shared(name);
-        if (!m) continue;
-        ++meshes;
-        const auto tris = m->triangles();
-        const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+    const std::size_t meshes = for_shared_meshes([](const char* name, const auto& tris, const MeshBvh<float>& mesh) {
         Aabb<float> box;
         for (const auto& t : tris) box.extend(t.bounds());
         const V c = (box.lo + box.hi) * 0.5f, e = box.hi - box.lo;
@@ -566,10 +569,10 @@ TEST_F(PacketTest, SharedMeshesCameraRaysEqualSingleRays) {
             const auto rays = camera_rays(eye, c + V{-0.3f * e.x, -0.05f * e.y, 0.4f * e.z}, 512, sanitized_scale(96), 0.9f);
             total += rays.size() / packet_width;
             packets += compare_packets(mesh, tris, rays, spread);
-            if (HasFatalFailure()) return;
+            if (::testing::Test::HasFatalFailure()) return;
         }
         EXPECT_GT(packets, total / 2) << name;
-    }
+    });
     if (meshes == 0) GTEST_SKIP() << "no shared meshes here (under CI they are required and load_shared throws)";
 }
 

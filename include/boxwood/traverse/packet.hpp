@@ -391,6 +391,18 @@ BOXWOOD_TARGET_AVX2 inline float packet_min(__m256 v, unsigned live) {
     return m;
 }
 
+// The nearest of a block test's hits (lanes `mask` of t4, u4, v4) as a hit on that triangle of `block`.
+BOXWOOD_TARGET_AVX2 inline Hit<float> nearest_block_hit(unsigned mask, __m128 t4, __m128 u4, __m128 v4,
+                                                        const TriangleBlock& block) {
+    BlockHits bh;
+    bh.mask = mask;
+    _mm_storeu_ps(bh.t, t4);
+    _mm_storeu_ps(bh.u, u4);
+    _mm_storeu_ps(bh.v, v4);
+    const unsigned l = bh.nearest();
+    return Hit<float>{bh.t[l], block.prim[l], bh.u[l], bh.v[l]};
+}
+
 // Closest hit (AnyHit false: fills hits[0..8)) or any hit (fills occluded[0..8)) for a packet from make_packet.
 template <bool AnyHit>
 BOXWOOD_TARGET_AVX2 void packet_kernel(const WideNode<8>* nodes, const TriangleBlock* blocks, const RayPacket& p,
@@ -464,14 +476,8 @@ BOXWOOD_TARGET_AVX2 void packet_kernel(const WideNode<8>* nodes, const TriangleB
                             live &= ~(1u << k);
                             rays &= ~(1u << k);
                         } else {
-                            BlockHits bh;
-                            bh.mask = h;
-                            _mm_storeu_ps(bh.t, t4);
-                            _mm_storeu_ps(bh.u, u4);
-                            _mm_storeu_ps(bh.v, v4);
-                            const unsigned l = bh.nearest();
-                            s.tmax_s[k] = bh.t[l];
-                            hits[k] = Hit<float>{bh.t[l], blocks[b].prim[l], bh.u[l], bh.v[l]};
+                            hits[k] = nearest_block_hit(h, t4, u4, v4, blocks[b]);
+                            s.tmax_s[k] = hits[k].t;
                         }
                         shrunk = true;
                     }
@@ -664,14 +670,8 @@ BOXWOOD_TARGET_AVX2 bool hybrid_kernel(const WideNode<8>* nodes, const TriangleB
                         live &= ~(1u << k);
                         break;
                     } else {
-                        BlockHits bh;
-                        bh.mask = hit;
-                        _mm_storeu_ps(bh.t, t4);
-                        _mm_storeu_ps(bh.u, u4);
-                        _mm_storeu_ps(bh.v, v4);
-                        const unsigned l = bh.nearest();
-                        tmax_s[k] = bh.t[l];
-                        hits[k] = Hit<float>{bh.t[l], blocks[b].prim[l], bh.u[l], bh.v[l]};
+                        hits[k] = nearest_block_hit(hit, t4, u4, v4, blocks[b]);
+                        tmax_s[k] = hits[k].t;
                     }
                 }
             }
