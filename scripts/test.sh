@@ -29,7 +29,7 @@ cmake --build build/tsan -j "$JOBS" --target test_thread_pool test_binned_sah te
 TSAN_REGEX="ThreadPool|Parallel|BinnedSah\\.|RadixSort|Scene\\.BatchEqualsSingleAcrossThreads|RefitThreads\\."
 TSAN_REGEX+="|DynamicTreeThreads\\.|UpdatePolicy\\.PartialRebuildBytesDoNotDependOnThreads"
 TSAN_REGEX+="|WideTraverse\\.BatchesAndConcurrentQueries|BatchesAndThreadsAgree|ThreadCountDoesNotChangeBytes"
-TSAN_REGEX+="|PacketTest\\.BatchesGiveTheSameResultsWithPacketsOnAndOff"
+TSAN_REGEX+="|PacketTest\\.BatchesGiveTheSameResultsWithPacketsOnAndOff|PacketTest\\.BatchesTakeTheHybridWalkAndAgree"
 TSAN_OPTIONS=halt_on_error=1 ctest --test-dir build/tsan --output-on-failure -j "$JOBS" --no-tests=error -R "$TSAN_REGEX"
 
 echo "== Python tests (at ${SECONDS}s)"

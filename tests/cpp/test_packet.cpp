@@ -534,6 +534,76 @@ TEST_F(PacketTest, HybridAnyHitEqualsSingleRaysAndTheOracle) {
     for (std::size_t i = 0; i < rays.size(); ++i) EXPECT_EQ(written[i], i == 77 ? 0 : 1) << "ray " << i;
 }
 
+// Batches of rays that take the hybrid walk (groups of eight from one point each, in every direction, as
+// diffuse bounces are) give, through every batch entry point and thread count, what they give with packets
+// (and so the walk) off; HybridChoice lets such groups in (at least its sample) and turns away groups whose
+// origins lie far apart.
+TEST_F(PacketTest, BatchesTakeTheHybridWalkAndAgree) {
+    // A few spheres inside a large one, the rays from points in the empty space between.
+    std::vector<Triangle<float>> tris = make_sphere(4, {0, 0, 0}, 30.0f).triangles();
+    for (int i = 0; i < 5; ++i) {
+        const auto s = make_sphere(3, {float(i) * 6.0f - 12.0f, 2.0f * float(i % 2), 4.0f}, 2.0f).triangles();
+        tris.insert(tris.end(), s.begin(), s.end());
+    }
+    const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+    Aabb<float> box;
+    for (const auto& t : tris) box.extend(t.bounds());
+    const V e = box.hi - box.lo;
+    std::mt19937 rng(12);
+    std::uniform_real_distribution<float> u(0.0f, 1.0f);
+    std::normal_distribution<float> g;
+    std::vector<Ray<float>> rays, random;
+    for (std::size_t n = 0; n < sanitized_scale(512); ++n) {
+        const V c{8.0f * g(rng), 8.0f * g(rng), -6.0f + 2.0f * g(rng)};
+        for (std::size_t k = 0; k < packet_width; ++k) {
+            rays.push_back({c, 0.0f, {g(rng), g(rng), g(rng)}, n % 3 == 1 ? 0.2f * e.x : inf});
+            random.push_back({{0.6f * (box.lo.x + e.x * u(rng)), 0.6f * (box.lo.y + e.y * u(rng)), 0.6f * (box.lo.z + e.z * u(rng))},
+                              0.0f, {g(rng), g(rng), g(rng)}, inf});
+        }
+    }
+    auto walked = [&](const std::vector<Ray<float>>& r, float spread) {
+        HybridChoice choice;
+        std::size_t taken = 0;
+        for (std::size_t i = 0; i + packet_width <= 256 && i + packet_width <= r.size(); i += packet_width) {
+            Hit<float> hits[packet_width];
+            taken += choice.intersect(mesh.wide.nodes.data(), mesh.wide.blocks.data(), &r[i], spread, hits);
+        }
+        return taken;
+    };
+    const float spread = hybrid_origin_spread * packet_origin_spread(mesh.wide.nodes[0]);
+    EXPECT_GE(walked(rays, spread), hybrid_sample) << "a chunk's first groups of one-point rays take the walk";
+    EXPECT_EQ(walked(random, spread), 0u) << "groups whose origins lie far apart go alone";
+    EXPECT_GE(walked(random, inf), hybrid_sample) << "unless their origins are let in";
+    ThreadPool pool(2);
+    for (std::size_t threads : {1u, 2u}) {
+        const BatchOptions on{.threads = threads}, off{.threads = threads, .packets = false};
+        std::vector<Hit<float>> a(rays.size()), b(rays.size()), c(rays.size());
+        intersect_batch(mesh, std::span<const Ray<float>>(rays), std::span<Hit<float>>(a), &pool, on);
+        intersect_batch(mesh, std::span<const Ray<float>>(rays), std::span<Hit<float>>(b), &pool, off);
+        intersect_each(mesh, rays.size(), [&](std::size_t i) { return rays[i]; },
+                       [&](std::size_t i, const Ray<float>&, const Hit<float>& h) { c[i] = h; }, &pool, on);
+        std::vector<std::uint8_t> oa(rays.size()), ob(rays.size()), oc(rays.size());
+        occluded_batch(mesh, std::span<const Ray<float>>(rays), std::span<bool>(reinterpret_cast<bool*>(oa.data()), rays.size()),
+                       &pool, on);
+        occluded_batch(mesh, std::span<const Ray<float>>(rays), std::span<bool>(reinterpret_cast<bool*>(ob.data()), rays.size()),
+                       &pool, off);
+        occluded_each(mesh, rays.size(), [&](std::size_t i) { return rays[i]; },
+                      [&](std::size_t i, const Ray<float>&, bool o) { oc[i] = o; }, &pool, on);
+        std::size_t found = 0;
+        for (std::size_t i = 0; i < rays.size(); ++i) {
+            expect_same_hit(mesh, tris, rays[i], a[i], b[i], i);
+            expect_same_hit(mesh, tris, rays[i], c[i], b[i], i);
+            EXPECT_EQ(oa[i], ob[i]) << "ray " << i;
+            EXPECT_EQ(oc[i], ob[i]) << "ray " << i;
+            EXPECT_EQ(ob[i] != 0, b[i].found()) << "ray " << i;
+            found += b[i].found();
+            if (HasFailure()) return;
+        }
+        EXPECT_GT(found, rays.size() / 8);
+        EXPECT_LT(found, rays.size() * 7 / 8);
+    }
+}
+
 // f(name, triangles, mesh) for each of the shared meshes the packet tests use that is here (under CI they
 // are required and load_shared throws); how many there were. Stops after a failure.
 template <class F>
