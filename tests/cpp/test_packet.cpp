@@ -485,7 +485,7 @@ std::size_t compare_hybrid(const MeshBvh<float>& mesh, const std::vector<Triangl
     return taken;
 }
 
-TEST_F(PacketTest, HybridAnyHitEqualsSingleRaysAndTheOracle) {
+TEST_F(PacketTest, HybridWalksEqualSingleRaysAndTheOracle) {
     for (std::uint32_t seed : {3u, 4u}) {
         const auto tris = spheres_and_soup(seed);
         const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
@@ -620,7 +620,7 @@ std::size_t for_shared_meshes(F&& f) {
     return meshes;
 }
 
-TEST_F(PacketTest, SharedMeshesHybridAnyHitEqualsSingleRays) {
+TEST_F(PacketTest, SharedMeshesHybridWalksEqualSingleRays) {
     const std::size_t meshes = for_shared_meshes([](const char*, const auto& tris, const MeshBvh<float>& mesh) {
         compare_hybrid(mesh, tris, 21, sanitized_scale(2000), false);
     });

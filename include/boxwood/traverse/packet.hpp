@@ -113,6 +113,22 @@ BOXWOOD_TARGET_AVX2 inline __m256 pick_axis(__m256 z0, __m256 z1, __m256 if2, __
     return _mm256_blendv_ps(_mm256_blendv_ps(if2, if1, z1), if0, z0);
 }
 
+// The reciprocal directions of eight rays given as vectors of their fields (transpose_rays' r: the same
+// divisions as RayBoxPrecomputed and WideRay), and whether all eight rays are ones the lane kernels take:
+// finite origins and directions (x - x is 0 only for finite x), no zero (or subnormal-small) direction
+// component (its reciprocal is infinite), tmin and tmax not NaN.
+[[gnu::always_inline]] BOXWOOD_TARGET_AVX2 inline bool lane_rays_ok(const __m256* r, __m256 inv[3]) {
+    const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
+    __m256 ok = _mm256_and_ps(_mm256_cmp_ps(r[3], r[3], _CMP_ORD_Q), _mm256_cmp_ps(r[7], r[7], _CMP_ORD_Q));
+    for (int a = 0; a < 3; ++a) {
+        inv[a] = _mm256_div_ps(one, r[4 + a]);
+        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(r[a], r[a]), zero, _CMP_EQ_OQ));
+        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(r[4 + a], r[4 + a]), zero, _CMP_EQ_OQ));
+        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(inv[a], inv[a]), zero, _CMP_EQ_OQ));
+    }
+    return _mm256_movemask_ps(ok) == 0xFF;
+}
+
 // The packet of eight rays given as vectors of their fields (transpose_rays' r), or false. First the cheap
 // refusal that incoherent rays meet: the directions' signs differ.
 [[gnu::always_inline]] BOXWOOD_TARGET_AVX2 inline bool packet_from_fields(const __m256* r, float max_origin_spread,
@@ -123,17 +139,8 @@ BOXWOOD_TARGET_AVX2 inline __m256 pick_axis(__m256 z0, __m256 z1, __m256 if2, __
     }
     const __m256 zero = _mm256_setzero_ps();
     const __m256 one = _mm256_set1_ps(1.0f);
-    // Finite origins and directions (x - x is 0 only for finite x), tmin and tmax not NaN.
-    __m256 ok = _mm256_and_ps(_mm256_cmp_ps(r[3], r[3], _CMP_ORD_Q), _mm256_cmp_ps(r[7], r[7], _CMP_ORD_Q));
     __m256 inv[3];
-    for (int a = 0; a < 3; ++a) {
-        inv[a] = _mm256_div_ps(one, r[4 + a]);
-        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(r[a], r[a]), zero, _CMP_EQ_OQ));
-        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(r[4 + a], r[4 + a]), zero, _CMP_EQ_OQ));
-        // A zero (or subnormal-small) component has an infinite reciprocal.
-        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(inv[a], inv[a]), zero, _CMP_EQ_OQ));
-    }
-    if (_mm256_movemask_ps(ok) != 0xFF) return false;
+    if (!lane_rays_ok(r, inv)) return false;
     const __m256 len2 = _mm256_fmadd_ps(r[4], r[4], _mm256_fmadd_ps(r[5], r[5], _mm256_mul_ps(r[6], r[6])));
     const __m256 rlen = _mm256_div_ps(one, _mm256_sqrt_ps(len2));
     for (int a = 0; a < 3; ++a) {
@@ -508,8 +515,9 @@ inline constexpr int hybrid_switch_closest = 2;
 // Eight rays as the hybrid walks read them: per-lane slab data (WideRay's, bit for bit), intervals, and each
 // ray's block-test broadcasts.
 struct HybridRays {
-    __m256 org[3], inv[3], tmin, tmax;
+    __m256 org[3], inv[3], tmin;
     alignas(32) float tmin_s[packet_width];
+    alignas(32) float tmax_s[packet_width];  // tmax per ray (closest hit: shrinking as hits are found)
     BlockRay br[packet_width];
 };
 
@@ -519,21 +527,14 @@ struct HybridRays {
 BOXWOOD_TARGET_AVX2 inline bool hybrid_rays(const Ray<float>* rays, float max_origin_spread, HybridRays& h) {
     __m256 r[8];
     transpose_rays(rays, r);
-    const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.0f);
-    __m256 ok = _mm256_and_ps(_mm256_cmp_ps(r[3], r[3], _CMP_ORD_Q), _mm256_cmp_ps(r[7], r[7], _CMP_ORD_Q));
+    if (!lane_rays_ok(r, h.inv)) return false;
     for (int a = 0; a < 3; ++a) {
-        h.org[a] = r[a];
-        h.inv[a] = _mm256_div_ps(one, r[4 + a]);
-        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(r[a], r[a]), zero, _CMP_EQ_OQ));
-        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(r[4 + a], r[4 + a]), zero, _CMP_EQ_OQ));
-        ok = _mm256_and_ps(ok, _mm256_cmp_ps(_mm256_sub_ps(h.inv[a], h.inv[a]), zero, _CMP_EQ_OQ));
-    }
-    if (_mm256_movemask_ps(ok) != 0xFF) return false;
-    for (int a = 0; a < 3; ++a)
         if (!(hmax(r[a]) - hmin(r[a]) <= max_origin_spread)) return false;
+        h.org[a] = r[a];
+    }
     h.tmin = r[3];
-    h.tmax = r[7];
     _mm256_store_ps(h.tmin_s, r[3]);
+    _mm256_store_ps(h.tmax_s, r[7]);
     for (std::size_t k = 0; k < packet_width; ++k) h.br[k] = BlockRay(WatertightRay<float>(rays[k]));
     return true;
 }
@@ -580,13 +581,12 @@ BOXWOOD_TARGET_AVX2 bool hybrid_kernel(const WideNode<8>* nodes, const TriangleB
     constexpr std::size_t N = packet_width;
     HybridRays h;
     if (!hybrid_rays(rays, max_origin_spread, h)) return false;
-    alignas(32) float tmax_s[N];
-    _mm256_store_ps(tmax_s, h.tmax);
+    float* tmax_s = h.tmax_s;
     for (std::size_t k = 0; k < N; ++k) {
         if constexpr (AnyHit) occluded[k] = false;
         else hits[k] = {};
     }
-    __m256 box_tmax = widen_far(h.tmax);
+    __m256 box_tmax = widen_far(_mm256_load_ps(tmax_s));
     // A child and the rays that entered it; for closest hit also their entry distances, so that each ray
     // drops it once its own tmax has passed them.
     struct Entry {
@@ -600,7 +600,6 @@ BOXWOOD_TARGET_AVX2 bool hybrid_kernel(const WideNode<8>* nodes, const TriangleB
         alignas(32) float t[N];
     };
     Distances tn_stack[AnyHit ? 1 : capacity];
-    float keys[AnyHit ? 1 : capacity];
     std::size_t size = 0;
     unsigned live = 0xFFu;  // any hit: the rays without a hit yet
     Entry cur{0, live};
@@ -626,14 +625,12 @@ BOXWOOD_TARGET_AVX2 bool hybrid_kernel(const WideNode<8>* nodes, const TriangleB
                     tmax_s[k] = hit.t;
                 }
             }
-            if constexpr (!AnyHit) {
-                h.tmax = _mm256_load_ps(tmax_s);
-                box_tmax = widen_far(h.tmax);
-            }
+            if constexpr (!AnyHit) box_tmax = widen_far(_mm256_load_ps(tmax_s));
         } else if (active && !wide::is_leaf(cur.word)) {
             const WideNode<8>& node = nodes[cur.word];
             if (stats) ++stats->nodes, stats->rays += unsigned(__builtin_popcount(active));
             const std::size_t first_child = size;
+            float keys[N];  // closest hit: the sort keys of this node's children pushed so far, from first_child
             for (unsigned children = node_children(node); children; children &= children - 1) {
                 const unsigned l = unsigned(__builtin_ctz(children));
                 __m256 tn;
@@ -647,14 +644,14 @@ BOXWOOD_TARGET_AVX2 bool hybrid_kernel(const WideNode<8>* nodes, const TriangleB
                     // insertion into the children pushed so far from this node.
                     const float key = packet_min(tn, enter);
                     std::size_t j = size++;
-                    for (; j > first_child && keys[j - 1] < key; --j) {
+                    for (; j > first_child && keys[j - 1 - first_child] < key; --j) {
                         stack[j] = stack[j - 1];
                         tn_stack[j] = tn_stack[j - 1];
-                        keys[j] = keys[j - 1];
+                        keys[j - first_child] = keys[j - 1 - first_child];
                     }
                     stack[j] = Entry{node.child[l], enter};
                     _mm256_store_ps(tn_stack[j].t, tn);
-                    keys[j] = key;
+                    keys[j - first_child] = key;
                 }
             }
         } else if (active) {
@@ -675,10 +672,7 @@ BOXWOOD_TARGET_AVX2 bool hybrid_kernel(const WideNode<8>* nodes, const TriangleB
                     }
                 }
             }
-            if constexpr (!AnyHit) {
-                h.tmax = _mm256_load_ps(tmax_s);
-                box_tmax = widen_far(h.tmax);
-            }
+            if constexpr (!AnyHit) box_tmax = widen_far(_mm256_load_ps(tmax_s));
         }
         if (!live || size == 0) return true;
         --size;
