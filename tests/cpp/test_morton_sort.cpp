@@ -165,6 +165,41 @@ TEST(RadixSort, MatchesStableSortOnEverySizeAndDigitWidth) {
             }
 }
 
+// Inputs past split_threshold are split on their top digit and each bucket sorted where it lies; buckets
+// too big for one thread (skewed keys) take the parallel passes. Every path must give the one stable order.
+TEST(RadixSort, SplitOnTheTopDigitMatchesStableSortOnSkewedKeys) {
+    ThreadPool two(2), three(3);
+    for (ThreadPool* pool : {static_cast<ThreadPool*>(nullptr), &two, &three})
+        for (std::size_t n : {2000u, 32768u, 100000u, 400000u}) {
+            RadixSortConfig c;
+            c.digit_bits = 11;
+            c.parallel_threshold = 1000;
+            c.split_threshold = 1000;
+            // Four in five keys share their top 12 bits: one bucket holds most of them (past 65536 pairs
+            // for the two larger sizes, so it takes the parallel passes).
+            std::vector<std::uint32_t> skewed = random_keys<std::uint32_t>(n, n, 0);
+            for (std::size_t i = 0; i < n; ++i)
+                if (i % 5 != 0) skewed[i] = (skewed[i] & 0xFFFFFu) | 0x5A500000u;
+            check_sort<std::uint32_t>(skewed, c, pool);
+            check_sort<std::uint32_t>(random_keys<std::uint32_t>(n, n + 1, 300), c, pool);  // few distinct keys
+            c.key_bits = 30;  // Morton-like: the split digit sits below unsorted high bits
+            check_sort<std::uint32_t>(random_keys<std::uint32_t>(n, n + 2, 0), c, pool);
+            c.key_bits = 63;
+            check_sort<std::uint64_t>(random_keys<std::uint64_t>(n, n + 3, 0), c, pool);
+            c.key_bits = 0;
+            c.digit_bits = 4;  // narrow digits: a split of 4 bits, many local passes
+            check_sort<std::uint64_t>(random_keys<std::uint64_t>(n, n + 4, 0), c, pool);
+            c.split_threshold = 0;  // never split
+            check_sort<std::uint32_t>(skewed, c, pool);
+        }
+    // Top bits all equal: the split finds one bucket and sorts the rest as a whole.
+    RadixSortConfig c;
+    c.split_threshold = 1000;
+    c.parallel_threshold = 1000;
+    std::vector<std::uint32_t> same_top = random_keys<std::uint32_t>(50000, 9, 1u << 20);
+    check_sort<std::uint32_t>(same_top, c, &two);
+}
+
 TEST(RadixSort, SortsOnlyByTheLowKeyBits) {
     ThreadPool pool(2);
     for (unsigned bits : {1u, 5u, 30u, 31u})

@@ -180,22 +180,39 @@ private:
             }
             parallel_for(pool_, 0, count, grain, [&](std::size_t b, std::size_t e) {
                 auto [m, k] = counts[b / grain];
+                // Raw pointers, so that the compiler need not reload them after every store (the copies
+                // of Stats records may alias anything).
+                const T* from[6];
+                T* to[6];
+                for (int a = 0; a < 6; ++a) {
+                    from[a] = cur.c[a].get();
+                    to[a] = next.c[a].get();
+                }
+                const std::uint32_t *near = nn.get(), *id = ids.get();
+                std::uint32_t* next_id = next_ids.get();
+                const Stats* stat = stats.get();
+                Stats* next_stat = next_stats.get();
+                Node* node_out = nodes_.get() + n_ + made;
                 for (std::size_t i = b; i < e; ++i) {
-                    const std::size_t j = nn[i];
-                    const bool mutual = nn[j] == i;
+                    const std::size_t j = near[i];
+                    const bool mutual = near[j] == i;
                     if (mutual && i > j) continue;  // merged into j
+                    T c[6];
+                    for (int a = 0; a < 6; ++a) c[a] = from[a][i];
                     if (!mutual) {
-                        next.set(k, cur.get(i));
-                        next_ids[k] = ids[i];
-                        next_stats[k++] = stats[i];
+                        for (int a = 0; a < 6; ++a) to[a][k] = c[a];
+                        next_id[k] = id[i];
+                        next_stat[k++] = stat[i];
                         continue;
                     }
-                    const Aabb<T> box = merge(cur.get(i), cur.get(j));
-                    const std::uint32_t node = std::uint32_t(n_) + made + m++;
-                    next_stats[k] = merged(box, stats[i], stats[j]);
-                    nodes_[node] = {box, {ids[i], ids[j]}, next_stats[k].size, next_stats[k].out_nodes};
-                    next.set(k, box);
-                    next_ids[k++] = node;
+                    for (int a = 0; a < 3; ++a) c[a] = std::min(c[a], from[a][j]);
+                    for (int a = 3; a < 6; ++a) c[a] = std::max(c[a], from[a][j]);
+                    const Aabb<T> box{{c[0], c[1], c[2]}, {c[3], c[4], c[5]}};
+                    const Stats both = merged(box, stat[i], stat[j]);
+                    node_out[m] = {box, {id[i], id[j]}, both.size, both.out_nodes};
+                    for (int a = 0; a < 6; ++a) to[a][k] = c[a];
+                    next_stat[k] = both;
+                    next_id[k++] = std::uint32_t(n_) + made + m++;
                 }
             });
             made += merges;
@@ -222,42 +239,60 @@ private:
     static constexpr std::size_t nearest_grain = 1024;
 
     // The nearest neighbour of each cluster i in [b, e) among [i - r, i + r]: smallest merged surface area,
-    // ties to the lower index. Each pair's distance is computed once, by its left cluster, and offered to
-    // both (Meister & Bittner keep the same distances in shared memory); the window starts r clusters
-    // before b so that the first clusters see their left neighbours. Areas are never negative, so their
-    // bits order like them: a candidate's key is (area bits, index), and both loops over a window are
-    // unsigned mins that the compiler vectorises. (For double, the area's upper 32 bits: a relative
-    // resolution of 2^-20, the same for both clusters of a pair.)
+    // ties to the lower index. Each pair's distance is computed once and offered to both clusters (Meister
+    // & Bittner keep the same distances in shared memory). The loops run offset by offset: for offset k,
+    // the pairs (i, i + k) of the whole window, so each pass reads the boxes at i and at i + k in order and
+    // keeps the best so far from the right (for i) and from the left (for i + k) in arrays the vector
+    // lanes update in place, and no pass reads back what the one before it is still storing. The window
+    // starts r clusters before b so that the first clusters see their left neighbours. Ties: a cluster's
+    // right candidates come nearest first and keep the first of equals; its left candidates come nearest
+    // first too, i.e. by falling index, and take the last of equals; and left beats right on a tie.
     static void nearest(const Boxes& boxes, std::size_t count, std::size_t b, std::size_t e, std::size_t r,
                         std::uint32_t* nn) {
         const T *lo_x = boxes.c[0].get(), *lo_y = boxes.c[1].get(), *lo_z = boxes.c[2].get();
         const T *hi_x = boxes.c[3].get(), *hi_y = boxes.c[4].get(), *hi_z = boxes.c[5].get();
-        const std::size_t base = b >= r ? b - r : 0, end = std::min(count, e + r);
-        std::uint64_t left[nearest_grain + 2 * max_search_radius];  // left[j - base]: best key from before j
-        std::fill(left, left + (end - base), ~std::uint64_t(0));
-        for (std::size_t i = base; i < e; ++i) {
-            const T lx = lo_x[i], ly = lo_y[i], lz = lo_z[i], hx = hi_x[i], hy = hi_y[i], hz = hi_z[i];
-            const std::size_t last = std::min(count - 1, i + r);
-            std::uint64_t right = ~std::uint64_t(0);
-            std::uint64_t* to = left - base;
-            for (std::size_t j = i + 1; j <= last; ++j) {
-                const T ex = std::max(hx, hi_x[j]) - std::min(lx, lo_x[j]);
-                const T ey = std::max(hy, hi_y[j]) - std::min(ly, lo_y[j]);
-                const T ez = std::max(hz, hi_z[j]) - std::min(lz, lo_z[j]);
-                const std::uint64_t area = area_bits(ex * ey + ey * ez + ez * ex);
-                right = std::min(right, area | j);
-                to[j] = std::min(to[j], area | i);
-            }
-            if (i >= b) nn[i] = static_cast<std::uint32_t>(std::min(right, to[i]));
+        const std::size_t base = b >= r ? b - r : 0, end = std::min(count, e + r), size = end - base;
+        constexpr std::size_t window = nearest_grain + 2 * max_search_radius;
+        // Index w of these arrays is cluster base + w.
+        alignas(64) T right_area[window], left_area[window];
+        alignas(64) std::uint32_t right_id[window], left_id[window];
+        std::fill(right_area, right_area + size, std::numeric_limits<T>::infinity());
+        std::fill(left_area, left_area + size, std::numeric_limits<T>::infinity());
+        // Until a pass offers better, each cluster's nearest are its neighbours, so that areas that
+        // overflow to infinity or NaN (boxes near the float limit) still name a neighbour, never the cluster.
+        for (std::size_t w = 0; w < size; ++w) {
+            right_id[w] = std::uint32_t(base + w + 1);
+            left_id[w] = std::uint32_t(base + w - 1);
         }
-    }
-
-    // A non-negative area's bits in the upper half of a key.
-    static std::uint64_t area_bits(T area) {
-        if constexpr (sizeof(T) == 4)
-            return std::uint64_t(std::bit_cast<std::uint32_t>(area)) << 32;
-        else
-            return std::bit_cast<std::uint64_t>(area) & 0xFFFFFFFF00000000ull;
+        const std::size_t first = e - base;  // pairs (w, w + k) with w < first: the right ends reach e + r
+        for (std::size_t k = 1; k <= r && k < size; ++k) {
+            const std::size_t last = std::min(first, size - k);
+            const T *alx = lo_x + base, *aly = lo_y + base, *alz = lo_z + base;
+            const T *ahx = hi_x + base, *ahy = hi_y + base, *ahz = hi_z + base;
+            const T *blx = alx + k, *bly = aly + k, *blz = alz + k, *bhx = ahx + k, *bhy = ahy + k, *bhz = ahz + k;
+            T* la = left_area + k;
+            std::uint32_t* li = left_id + k;
+            const std::uint32_t left_of = std::uint32_t(base), right_of = std::uint32_t(base + k);
+            // The updates are selects written as masks: GCC turns `x = c ? y : x` into a conditional
+            // store, and masked vector stores are slow.
+            for (std::uint32_t w = 0; w < std::uint32_t(last); ++w) {
+                const T ex = std::max(ahx[w], bhx[w]) - std::min(alx[w], blx[w]);
+                const T ey = std::max(ahy[w], bhy[w]) - std::min(aly[w], bly[w]);
+                const T ez = std::max(ahz[w], bhz[w]) - std::min(alz[w], blz[w]);
+                const T area = ex * ey + ey * ez + ez * ex;
+                const std::uint32_t to_right = -std::uint32_t(area < right_area[w]);
+                const std::uint32_t to_left = -std::uint32_t(area <= la[w]);
+                right_area[w] = std::min(area, right_area[w]);
+                right_id[w] ^= (right_id[w] ^ (right_of + w)) & to_right;
+                la[w] = std::min(area, la[w]);
+                li[w] ^= (li[w] ^ (left_of + w)) & to_left;
+            }
+        }
+        for (std::size_t i = b; i < e; ++i) {
+            const std::size_t w = i - base;
+            const bool take_left = i > 0 && (i + 1 == count || left_area[w] <= right_area[w]);
+            nn[i] = take_left ? left_id[w] : right_id[w];
+        }
     }
 
     // A subtree to write: its clustering node, its output slot, where its children's pair goes (its other

@@ -8,6 +8,7 @@
 // are contiguous and scattered in order, so each pass is stable and the result is the one stable order:
 // it does not depend on the number of threads.
 #include <algorithm>
+#include <bit>
 #include <cstddef>
 #include <cstdint>
 #include <memory>
@@ -15,6 +16,7 @@
 #include <stdexcept>
 #include <type_traits>
 #include <utility>
+#include <vector>
 
 #include "boxwood/parallel/thread_pool.hpp"
 
@@ -24,11 +26,120 @@ struct RadixSortConfig {
     unsigned key_bits = 0;    // the low bits of the key that order it (higher bits are ignored); 0: all of them
     unsigned digit_bits = 8;  // bits sorted per pass, 1..16: 8 (256 buckets) or 11 (2048 buckets, fewer passes)
     std::size_t parallel_threshold = std::size_t{1} << 16;  // fewer pairs than this are sorted by one thread
+    // Inputs of at least this many pairs are first split on their top digit, and each part is then sorted
+    // where it lies, in cache (see radix_sort_pairs); 0: never.
+    std::size_t split_threshold = std::size_t{1} << 15;
 };
+
+namespace detail {
+
+// Pairs sorted by insertion, by (key & mask): a histogram costs more than the whole sort for this few.
+template <class Key>
+void insertion_sort_pairs(Key* keys, std::uint32_t* values, std::size_t n, Key mask) {
+    for (std::size_t i = 1; i < n; ++i) {
+        const Key k = keys[i];
+        const std::uint32_t v = values[i];
+        std::size_t j = i;
+        for (; j > 0 && (keys[j - 1] & mask) > (k & mask); --j) {
+            keys[j] = keys[j - 1];
+            values[j] = values[j - 1];
+        }
+        keys[j] = k;
+        values[j] = v;
+    }
+}
+
+// Per-chunk digit counts of one pass, turned into each (digit, chunk)'s first output slot: an exclusive
+// prefix sum in digit-major order, so chunks scatter in input order and the pass is stable. Returns false
+// when one digit holds every key (the pass would move nothing).
+template <class Key>
+bool digit_offsets(const Key* keys, std::size_t n, unsigned shift, unsigned bits, std::size_t chunks,
+                   std::uint32_t* counts, std::size_t stride, ThreadPool* pool) {
+    const Key mask = (Key(1) << bits) - 1;
+    const std::size_t buckets = std::size_t{1} << bits;
+    parallel_for(pool, 0, chunks, 1, [&](std::size_t cb, std::size_t ce) {
+        for (std::size_t c = cb; c < ce; ++c) {
+            std::uint32_t* h = counts + c * stride;
+            std::fill(h, h + buckets, 0u);
+            for (std::size_t i = c * n / chunks, e = (c + 1) * n / chunks; i < e; ++i) ++h[(keys[i] >> shift) & mask];
+        }
+    });
+    bool moves = true;
+    std::uint32_t sum = 0;
+    for (std::size_t d = 0; d < buckets; ++d) {
+        const std::uint32_t before = sum;
+        for (std::size_t c = 0; c < chunks; ++c) {
+            const std::uint32_t k = counts[c * stride + d];
+            counts[c * stride + d] = sum;
+            sum += k;
+        }
+        if (sum - before == n) moves = false;
+    }
+    return moves;
+}
+
+// The scatter of one pass: each chunk moves its pairs to the slots digit_offsets gave it.
+template <class Key>
+void scatter_pairs(const Key* src_k, const std::uint32_t* src_v, Key* dst_k, std::uint32_t* dst_v, std::size_t n,
+                   unsigned shift, unsigned bits, std::size_t chunks, std::uint32_t* counts, std::size_t stride,
+                   ThreadPool* pool) {
+    const Key mask = (Key(1) << bits) - 1;
+    parallel_for(pool, 0, chunks, 1, [&](std::size_t cb, std::size_t ce) {
+        for (std::size_t c = cb; c < ce; ++c) {
+            std::uint32_t* offset = counts + c * stride;
+            for (std::size_t i = c * n / chunks, e = (c + 1) * n / chunks; i < e; ++i) {
+                const Key k = src_k[i];
+                const std::uint32_t at = offset[(k >> shift) & mask]++;
+                dst_k[at] = k;
+                dst_v[at] = src_v[i];
+            }
+        }
+    });
+}
+
+// LSD passes over bits [lo, hi) of the n pairs at keys/values (the bits above hi equal, or ignored), digits
+// of at most digit_bits, in `chunks` chunks on the pool; the result ends at keys/values.
+template <class Key>
+void lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t* value_scratch, std::size_t n,
+              unsigned lo, unsigned hi, unsigned digit_bits, std::size_t chunks, ThreadPool* pool) {
+    if (n <= 32) {
+        const Key mask = hi >= sizeof(Key) * 8 ? ~Key(0) : (Key(1) << hi) - 1;
+        insertion_sort_pairs(keys, values, n, mask);
+        return;
+    }
+    const std::size_t stride = std::size_t{1} << digit_bits;
+    const auto counts = std::make_unique_for_overwrite<std::uint32_t[]>(chunks * stride);
+    Key* src_k = keys;
+    std::uint32_t* src_v = values;
+    Key* dst_k = key_scratch;
+    std::uint32_t* dst_v = value_scratch;
+    for (unsigned shift = lo; shift < hi; shift += digit_bits) {
+        const unsigned bits = std::min(digit_bits, hi - shift);
+        if (!digit_offsets(src_k, n, shift, bits, chunks, counts.get(), stride, pool)) continue;
+        scatter_pairs(src_k, src_v, dst_k, dst_v, n, shift, bits, chunks, counts.get(), stride, pool);
+        std::swap(src_k, dst_k);
+        std::swap(src_v, dst_v);
+    }
+    if (src_k != keys) {  // an odd number of moving passes left the result in the scratch
+        parallel_for(pool, 0, n, 1 << 16, [&](std::size_t b, std::size_t e) {
+            std::copy(src_k + b, src_k + e, keys + b);
+            std::copy(src_v + b, src_v + e, values + b);
+        }, chunks == 1 ? 1 : 0);
+    }
+}
+
+}  // namespace detail
 
 // Sorts keys[i] (and values[i] with it) by (key & low key_bits mask), stably. The scratch spans, at least
 // as long as keys, are overwritten. Key is uint32 or uint64; at most 2^32 - 1 pairs. Threads: the pool's
 // for inputs of parallel_threshold pairs or more, else the caller's.
+//
+// Inputs of split_threshold pairs or more, whose keys are longer than a digit, are split first (most
+// significant digit first): one parallel pass on the top digit moves them into the scratch, each bucket
+// about 4096 pairs on average, and each bucket is then sorted on its remaining bits by LSD passes where it
+// lies, by one thread, in cache, with the same stretch of the input as its scratch. The whole input then
+// crosses memory once rather than once per digit; a bucket too big for that (skewed keys) is sorted by the
+// parallel LSD passes instead. Both are stable, so the result is the same one stable order either way.
 template <class Key>
 void radix_sort_pairs(std::span<Key> keys, std::span<std::uint32_t> values, std::span<Key> key_scratch,
                       std::span<std::uint32_t> value_scratch, const RadixSortConfig& config = {},
@@ -45,77 +156,54 @@ void radix_sort_pairs(std::span<Key> keys, std::span<std::uint32_t> values, std:
     if (n > 0xFFFFFFFFu) throw std::invalid_argument("radix sort: at most 2^32 - 1 pairs");
     if (n < 2) return;
 
-    const Key key_mask = key_bits == max_key_bits ? ~Key(0) : (Key(1) << key_bits) - 1;
-    if (n <= 32) {  // insertion sort: a histogram costs more than the whole sort here
-        for (std::size_t i = 1; i < n; ++i) {
-            const Key k = keys[i];
-            const std::uint32_t v = values[i];
-            std::size_t j = i;
-            for (; j > 0 && (keys[j - 1] & key_mask) > (k & key_mask); --j) {
-                keys[j] = keys[j - 1];
-                values[j] = values[j - 1];
-            }
-            keys[j] = k;
-            values[j] = v;
-        }
-        return;
-    }
-
-    const std::size_t radix = std::size_t{1} << config.digit_bits;
     // A few chunks per thread, so that one slow thread (the cores are shared) delays a pass by less.
     const std::size_t threads = pool && n >= config.parallel_threshold ? pool->size() : 1;
     const std::size_t chunks = threads == 1 ? 1 : std::min(threads * 4, std::max<std::size_t>(1, n / 16384));
-    auto chunk_begin = [&](std::size_t c) { return c * n / chunks; };
-    const auto counts = std::make_unique_for_overwrite<std::uint32_t[]>(chunks * radix);
+    Key* const k = keys.data();
+    std::uint32_t* const v = values.data();
+    Key* const ks = key_scratch.data();
+    std::uint32_t* const vs = value_scratch.data();
+    const unsigned digit = config.digit_bits;
+    if (config.split_threshold == 0 || n < config.split_threshold || key_bits <= digit) {
+        detail::lsd_sort(k, v, ks, vs, n, 0, key_bits, digit, chunks, pool);
+        return;
+    }
 
-    Key* src_k = keys.data();
-    std::uint32_t* src_v = values.data();
-    Key* dst_k = key_scratch.data();
-    std::uint32_t* dst_v = value_scratch.data();
-    for (unsigned shift = 0; shift < key_bits; shift += config.digit_bits) {
-        const unsigned bits = std::min(config.digit_bits, key_bits - shift);
-        const Key mask = (Key(1) << bits) - 1;
-        const std::size_t buckets = std::size_t{1} << bits;
-        parallel_for(pool, 0, chunks, 1, [&](std::size_t cb, std::size_t ce) {
-            for (std::size_t c = cb; c < ce; ++c) {
-                std::uint32_t* h = counts.get() + c * radix;
-                std::fill(h, h + buckets, 0u);
-                for (std::size_t i = chunk_begin(c), e = chunk_begin(c + 1); i < e; ++i) ++h[(src_k[i] >> shift) & mask];
-            }
-        });
-        // Exclusive prefix over (digit, chunk). A pass whose digit is the same for every key moves nothing.
-        bool trivial = false;
-        std::uint32_t sum = 0;
-        for (std::size_t d = 0; d < buckets; ++d) {
-            const std::uint32_t before = sum;
-            for (std::size_t c = 0; c < chunks; ++c) {
-                const std::uint32_t k = counts[c * radix + d];
-                counts[c * radix + d] = sum;
-                sum += k;
-            }
-            if (sum - before == n) trivial = true;
-        }
-        if (trivial) continue;
-        parallel_for(pool, 0, chunks, 1, [&](std::size_t cb, std::size_t ce) {
-            for (std::size_t c = cb; c < ce; ++c) {
-                std::uint32_t* offset = counts.get() + c * radix;
-                for (std::size_t i = chunk_begin(c), e = chunk_begin(c + 1); i < e; ++i) {
-                    const Key k = src_k[i];
-                    const std::uint32_t at = offset[(k >> shift) & mask]++;
-                    dst_k[at] = k;
-                    dst_v[at] = src_v[i];
-                }
-            }
-        });
-        std::swap(src_k, dst_k);
-        std::swap(src_v, dst_v);
+    // The split: the top `top` bits, about 4096 pairs a bucket.
+    constexpr std::size_t bucket_target = 4096;
+    const unsigned top = std::min({digit, key_bits - 1, unsigned(std::bit_width(n / bucket_target))});
+    const unsigned low = key_bits - top;
+    const std::size_t buckets = std::size_t{1} << top;
+    const auto counts = std::make_unique_for_overwrite<std::uint32_t[]>(chunks * buckets);
+    if (!detail::digit_offsets(k, n, low, top, chunks, counts.get(), buckets, pool)) {
+        detail::lsd_sort(k, v, ks, vs, n, 0, low, digit, chunks, pool);  // the top bits are all equal
+        return;
     }
-    if (src_k != keys.data()) {  // an odd number of moving passes left the result in the scratch
-        parallel_for(pool, 0, n, 1 << 16, [&](std::size_t b, std::size_t e) {
-            std::copy(src_k + b, src_k + e, keys.data() + b);
-            std::copy(src_v + b, src_v + e, values.data() + b);
-        }, threads);
-    }
+    // Bucket d starts where chunk 0's slot for d does.
+    std::vector<std::uint32_t> start(buckets + 1);
+    for (std::size_t d = 0; d < buckets; ++d) start[d] = counts[d];
+    start[buckets] = std::uint32_t(n);
+    detail::scatter_pairs(k, v, ks, vs, n, low, top, chunks, counts.get(), buckets, pool);
+
+    // Each bucket sorted in the scratch, with its stretch of the input as scratch, then moved back. Its
+    // digits: as few passes as digit_bits allows, each as narrow as that count allows.
+    const unsigned passes = (low + digit - 1) / digit, local_digit = (low + passes - 1) / passes;
+    const std::size_t big = std::max<std::size_t>(std::size_t{1} << 16, n / (4 * threads));
+    auto sort_bucket = [&](std::size_t d, std::size_t bucket_chunks, ThreadPool* on) {
+        const std::size_t b = start[d], m = start[d + 1] - b;
+        if (m == 0) return;
+        detail::lsd_sort(ks + b, vs + b, k + b, v + b, m, 0, low, local_digit, bucket_chunks, on);
+        parallel_for(on, 0, m, 1 << 16, [&](std::size_t i, std::size_t e) {
+            std::copy(ks + b + i, ks + b + e, k + b + i);
+            std::copy(vs + b + i, vs + b + e, v + b + i);
+        });
+    };
+    parallel_for(pool, 0, buckets, 1, [&](std::size_t db, std::size_t de) {
+        for (std::size_t d = db; d < de; ++d)
+            if (start[d + 1] - start[d] < big) sort_bucket(d, 1, nullptr);
+    }, threads);
+    for (std::size_t d = 0; d < buckets; ++d)
+        if (start[d + 1] - start[d] >= big) sort_bucket(d, chunks, threads == 1 ? nullptr : pool);
 }
 
 }  // namespace boxwood
