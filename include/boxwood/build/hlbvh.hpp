@@ -25,6 +25,7 @@
 #include "boxwood/build/config.hpp"
 #include "boxwood/build/lbvh.hpp"
 #include "boxwood/build/morton.hpp"
+#include "boxwood/build/node_storage.hpp"
 #include "boxwood/bvh.hpp"
 #include "boxwood/parallel/thread_pool.hpp"
 
@@ -81,9 +82,9 @@ private:
     template <class Key>
     static BinaryBvh<T> run(std::span<const Aabb<T>> boxes, const Config& config, ThreadPool* pool) {
         const std::size_t n = boxes.size();
-        const auto codes = std::make_unique_for_overwrite<Key[]>(n);
-        const auto key_scratch = std::make_unique_for_overwrite<Key[]>(n);
-        const auto id_scratch = std::make_unique_for_overwrite<std::uint32_t[]>(n);
+        const auto codes = ScratchArray<Key>(n);
+        const auto key_scratch = ScratchArray<Key>(n);
+        const auto id_scratch = ScratchArray<std::uint32_t>(n);
         std::vector<std::uint32_t> ids(n);
         morton_sort<Key, T>(boxes, {codes.get(), n}, ids, {key_scratch.get(), n}, {id_scratch.get(), n}, pool);
 

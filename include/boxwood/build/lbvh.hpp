@@ -191,9 +191,9 @@ private:
         const std::size_t n = boxes.size();
         BinaryBvh<T> bvh;
         if (n == 0) return bvh;
-        const auto codes = std::make_unique_for_overwrite<Key[]>(n);
-        const auto key_scratch = std::make_unique_for_overwrite<Key[]>(n);
-        const auto id_scratch = std::make_unique_for_overwrite<std::uint32_t[]>(n);
+        const auto codes = ScratchArray<Key>(n);
+        const auto key_scratch = ScratchArray<Key>(n);
+        const auto id_scratch = ScratchArray<std::uint32_t>(n);
         bvh.prim_ids.resize(n);
         morton_sort<Key, T>(boxes, {codes.get(), n}, bvh.prim_ids, {key_scratch.get(), n}, {id_scratch.get(), n}, pool);
 

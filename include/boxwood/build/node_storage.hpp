@@ -4,6 +4,7 @@
 // A BVH's node array is the biggest allocation of a build (56 MB for a million triangles) and is touched
 // first by its value-initialisation; on Linux, with transparent huge pages in "madvise" mode, asking for
 // huge pages before that touch replaces ~14,000 page faults by ~30, which was 15% of an LBVH build.
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <memory>
@@ -39,26 +40,52 @@ void allocate_nodes(std::vector<Node>& nodes, std::size_t count) {
     nodes.resize(count);
 }
 
-// Storage for `count` nodes that is not initialised, for a builder's scratch: no serial pass touches it, so
-// its pages are first touched (and zeroed by the kernel) by the threads that write the nodes. Node must be
-// an implicit-lifetime type (an aggregate such as BinaryNode), and every node read must have been written.
-template <class Node>
-class NodeScratch {
-    static_assert(std::is_trivially_copyable_v<Node> && std::is_trivially_destructible_v<Node> && std::is_aggregate_v<Node>,
-                  "NodeScratch holds trivially copyable aggregates");
+// Uninitialised storage for `count` Ts, for a builder's scratch arrays: no serial pass touches it, so its
+// pages are first touched (and zeroed by the kernel) by the threads that write them, and an array of a huge
+// page or more is aligned to huge pages and asks for them (a hint; under THP's "madvise" mode, the common
+// default, without it every 4 KB page is a fault of its own: on the 2-core VMs these numbers come from, a
+// PLOC build of the dragon spent 80 of its 250 ms of CPU time in the kernel, and 8-25 with huge pages).
+// T must be an implicit-lifetime type (an integer, a float, an aggregate such as BinaryNode), and every
+// element read must have been written.
+template <class T>
+class ScratchArray {
+    static_assert(std::is_trivially_copyable_v<T> && std::is_trivially_destructible_v<T>,
+                  "ScratchArray holds trivially copyable, trivially destructible types");
+    static constexpr std::size_t huge_page = std::size_t{2} << 20;
 
 public:
-    explicit NodeScratch(std::size_t count)
-        : data_(static_cast<Node*>(::operator new(count * sizeof(Node), std::align_val_t{alignof(Node)}))) {
-        detail::advise_huge_pages(data_.get(), count);
+    ScratchArray() = default;
+    explicit ScratchArray(std::size_t count) : size_(count) {
+        const std::size_t bytes = std::max<std::size_t>(count * sizeof(T), 1);
+        if (bytes >= huge_page) {
+            align_ = std::max(huge_page, alignof(T));
+            bytes_ = (bytes + huge_page - 1) & ~(huge_page - 1);
+        } else {
+            align_ = std::max(alignof(T), alignof(std::max_align_t));
+            bytes_ = bytes;
+        }
+        data_.reset(static_cast<T*>(::operator new(bytes_, std::align_val_t{align_})));
+        data_.get_deleter() = {bytes_, align_};
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+        if (bytes >= huge_page) (void)madvise(static_cast<void*>(data_.get()), bytes_, MADV_HUGEPAGE);
+#endif
     }
-    [[nodiscard]] Node* data() const { return data_.get(); }
+    [[nodiscard]] T* data() const { return data_.get(); }
+    [[nodiscard]] T* get() const { return data_.get(); }
+    [[nodiscard]] std::size_t size() const { return size_; }
+    T& operator[](std::size_t i) const { return data_.get()[i]; }
 
 private:
     struct Free {
-        void operator()(Node* p) const { ::operator delete(p, std::align_val_t{alignof(Node)}); }
+        std::size_t bytes = 0, align = 1;
+        void operator()(T* p) const { ::operator delete(static_cast<void*>(p), bytes, std::align_val_t{align}); }
     };
-    std::unique_ptr<Node, Free> data_;
+    std::unique_ptr<T, Free> data_;
+    std::size_t size_ = 0, bytes_ = 0, align_ = 1;
 };
+
+// A builder's node scratch.
+template <class Node>
+using NodeScratch = ScratchArray<Node>;
 
 }  // namespace boxwood

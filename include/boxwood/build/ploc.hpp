@@ -81,9 +81,9 @@ public:
 private:
     // Cluster boxes, one array per coordinate, so that the distance loop over neighbours vectorises.
     struct Boxes {
-        std::unique_ptr<T[]> c[6];  // lo x, y, z, hi x, y, z
+        ScratchArray<T> c[6];  // lo x, y, z, hi x, y, z
         explicit Boxes(std::size_t n) {
-            for (auto& a : c) a = std::make_unique_for_overwrite<T[]>(n);
+            for (auto& a : c) a = ScratchArray<T>(n);
         }
         void set(std::size_t i, const Aabb<T>& b) {
             c[0][i] = b.lo.x; c[1][i] = b.lo.y; c[2][i] = b.lo.z;
@@ -115,8 +115,8 @@ private:
         if (n_ == 0) return bvh;
         bvh.prim_ids.resize(n_);
         // Nodes: ids [0, n) are the primitives in Morton order, [n, 2n - 1) the merges in the order made.
-        nodes_ = std::make_unique_for_overwrite<Node[]>(2 * n_ - 1);
-        morton_ids_ = std::make_unique_for_overwrite<std::uint32_t[]>(n_);
+        nodes_ = ScratchArray<Node>(2 * n_ - 1);
+        morton_ids_ = ScratchArray<std::uint32_t>(n_);
         if (config_.bits == MortonBits::b30)
             sort<std::uint32_t>();
         else
@@ -128,9 +128,9 @@ private:
 
     template <class Key>
     void sort() {
-        const auto codes = std::make_unique_for_overwrite<Key[]>(n_);
-        const auto key_scratch = std::make_unique_for_overwrite<Key[]>(n_);
-        const auto id_scratch = std::make_unique_for_overwrite<std::uint32_t[]>(n_);
+        const auto codes = ScratchArray<Key>(n_);
+        const auto key_scratch = ScratchArray<Key>(n_);
+        const auto id_scratch = ScratchArray<std::uint32_t>(n_);
         morton_sort<Key, T>(boxes_, {codes.get(), n_}, {morton_ids_.get(), n_}, {key_scratch.get(), n_},
                             {id_scratch.get(), n_}, pool_);
     }
@@ -139,11 +139,11 @@ private:
         constexpr std::size_t grain = 4096;
         std::size_t count = n_;
         Boxes cur(n_), next(n_);
-        auto ids = std::make_unique_for_overwrite<std::uint32_t[]>(n_);
-        auto next_ids = std::make_unique_for_overwrite<std::uint32_t[]>(n_);
-        auto stats = std::make_unique_for_overwrite<Stats[]>(n_);  // per cluster, in cluster order
-        auto next_stats = std::make_unique_for_overwrite<Stats[]>(n_);
-        const auto nn = std::make_unique_for_overwrite<std::uint32_t[]>(n_);
+        auto ids = ScratchArray<std::uint32_t>(n_);
+        auto next_ids = ScratchArray<std::uint32_t>(n_);
+        auto stats = ScratchArray<Stats>(n_);  // per cluster, in cluster order
+        auto next_stats = ScratchArray<Stats>(n_);
+        const auto nn = ScratchArray<std::uint32_t>(n_);
         parallel_for(pool_, 0, n_, grain, [&](std::size_t b, std::size_t e) {
             for (std::size_t i = b; i < e; ++i) {
                 const Aabb<T>& box = boxes_[morton_ids_[i]];
@@ -431,8 +431,8 @@ private:
     Config config_;
     ThreadPool* pool_;
     std::size_t n_;
-    std::unique_ptr<Node[]> nodes_;
-    std::unique_ptr<std::uint32_t[]> morton_ids_;  // primitive id of Morton rank k
+    ScratchArray<Node> nodes_;
+    ScratchArray<std::uint32_t> morton_ids_;  // primitive id of Morton rank k
     std::uint32_t root_ = 0;
     double ct_, ci_;
     std::uint32_t max_leaf_;
