@@ -12,6 +12,7 @@
 #include <utility>
 #include <vector>
 
+#include "boxwood/build/node_storage.hpp"
 #include "boxwood/build/builder.hpp"
 #include "boxwood/input.hpp"
 #include "boxwood/parallel/thread_pool.hpp"
@@ -75,12 +76,13 @@ template <class T>
     if (recipe.builder == BuilderKind::spatial_split) {
         out.bvh = detail::finish_recipe(SpatialSplitBuilder<T>::build(tris, recipe.spatial_split, pool), recipe, pool);
     } else {
-        std::vector<Aabb<T>> boxes(tris.size());
+        std::vector<Aabb<T>> boxes;
+        resize_huge(boxes, tris.size());
         triangle_bounds<T>(tris, boxes, pool);
         out.bvh = build_bvh<T>(boxes, recipe, pool);
     }
     const std::size_t refs = out.bvh.prim_ids.size();
-    out.triangles.resize(refs);
+    resize_huge(out.triangles, refs);
     parallel_for(pool, 0, refs, 1 << 14, [&](std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i) out.triangles[i] = tris[out.bvh.prim_ids[i]];
     });

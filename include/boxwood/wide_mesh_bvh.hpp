@@ -11,6 +11,7 @@
 #include <type_traits>
 #include <vector>
 
+#include "boxwood/build/node_storage.hpp"
 #include "boxwood/build/wide_collapse.hpp"
 #include "boxwood/bvh.hpp"
 #include "boxwood/node/wide.hpp"
@@ -66,7 +67,7 @@ template <class Node = WideNode<8>>
             node.child[l] = wide::leaf_word(blocks, nb);
             blocks += nb;
         }
-    out.blocks.resize(blocks);
+    resize_huge(out.blocks, blocks);
     parallel_for(pool, 0, leaves.size(), 1 << 12, [&](std::size_t b, std::size_t e) {
         Triangle<float> tris[wide::max_leaf_count];
         for (std::size_t i = b; i < e; ++i) {
@@ -77,7 +78,7 @@ template <class Node = WideNode<8>>
         }
     });
     if constexpr (std::is_same_v<Node, CompressedWideNode>) {
-        out.nodes.resize(tree.nodes.size());
+        resize_huge(out.nodes, tree.nodes.size());
         parallel_for(pool, 0, tree.nodes.size(), 1 << 12, [&](std::size_t b, std::size_t e) {
             for (std::size_t i = b; i < e; ++i) out.nodes[i] = CompressedWideNode::encode(tree.nodes[i]);
         });

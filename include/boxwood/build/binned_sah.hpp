@@ -25,6 +25,7 @@
 #include <immintrin.h>
 #endif
 
+#include "boxwood/build/node_storage.hpp"
 #include "boxwood/build/config.hpp"
 #include "boxwood/build/layout.hpp"
 #include "boxwood/math/ray.hpp"
@@ -134,7 +135,7 @@ private:
         const std::size_t n = boxes_.size();
         BinaryBvh<T> bvh;
         if (n == 0) return bvh;
-        refs_.resize(n);
+        resize_huge(refs_, n);
         const std::size_t grain = 16384;
         // Per-chunk bounds, reduced in order so the result does not depend on thread timing.
         std::vector<std::pair<Aabb<T>, Aabb<T>>> partial((n + grain - 1) / grain);
@@ -150,7 +151,7 @@ private:
         Aabb<T> root_box, root_centers;
         for (const auto& [b, c] : partial) { root_box.extend(b); root_centers.extend(c); }
 
-        nodes_.resize(2 * n - 1);
+        allocate_nodes(nodes_, 2 * n - 1);
         nodes_[0].set_bounds(root_box);
         node_count_.store(1);
         {
@@ -161,7 +162,7 @@ private:
         }
         nodes_.resize(node_count_.load());
 
-        bvh.prim_ids.resize(n);
+        resize_huge(bvh.prim_ids, n);
         for (std::size_t i = 0; i < n; ++i) bvh.prim_ids[i] = refs_[i].id;
         bvh.nodes = pool_ ? depth_first_order(nodes_) : std::move(nodes_);
         return bvh;

@@ -194,7 +194,7 @@ private:
         const auto codes = ScratchArray<Key>(n);
         const auto key_scratch = ScratchArray<Key>(n);
         const auto id_scratch = ScratchArray<std::uint32_t>(n);
-        bvh.prim_ids.resize(n);
+        resize_huge(bvh.prim_ids, n);
         morton_sort<Key, T>(boxes, {codes.get(), n}, bvh.prim_ids, {key_scratch.get(), n}, {id_scratch.get(), n}, pool);
 
         Tree<Key> tree{codes.get(), std::int64_t(n), boxes.data(), bvh.prim_ids.data()};

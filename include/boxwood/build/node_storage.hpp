@@ -18,14 +18,13 @@
 
 namespace boxwood {
 
-// Resizes `nodes` (expected empty) to `count` value-initialised nodes.
 namespace detail {
 // Asks for transparent huge pages over [data, data + count) where it is large enough to matter (a hint only).
 template <class Node>
 void advise_huge_pages([[maybe_unused]] const Node* data, [[maybe_unused]] std::size_t count) {
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
     constexpr std::size_t huge_page = std::size_t{2} << 20;
-    if (count * sizeof(Node) < 4 * huge_page) return;
+    if (count * sizeof(Node) < 2 * huge_page) return;
     const auto begin = (reinterpret_cast<std::uintptr_t>(data) + huge_page - 1) & ~(huge_page - 1);
     const auto end = reinterpret_cast<std::uintptr_t>(data + count) & ~(huge_page - 1);
     if (end > begin) (void)madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
@@ -33,11 +32,21 @@ void advise_huge_pages([[maybe_unused]] const Node* data, [[maybe_unused]] std::
 }
 }  // namespace detail
 
+// Resizes `v` to `count` elements (value-initialised), asking for huge pages first where it must grow
+// into new storage of several huge pages: for the big arrays of a build (nodes, leaf-order triangles,
+// triangle blocks), whose first touch is otherwise a page fault per 4 KB.
+template <class T>
+void resize_huge(std::vector<T>& v, std::size_t count) {
+    if (count > v.capacity()) {
+        v.reserve(count);
+        detail::advise_huge_pages(v.data(), count);
+    }
+    v.resize(count);
+}
+
 template <class Node>
 void allocate_nodes(std::vector<Node>& nodes, std::size_t count) {
-    nodes.reserve(count);
-    detail::advise_huge_pages(nodes.data(), count);
-    nodes.resize(count);
+    resize_huge(nodes, count);
 }
 
 // Uninitialised storage for `count` Ts, for a builder's scratch arrays: no serial pass touches it, so its

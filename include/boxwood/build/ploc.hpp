@@ -113,7 +113,7 @@ private:
     BinaryBvh<T> run() {
         BinaryBvh<T> bvh;
         if (n_ == 0) return bvh;
-        bvh.prim_ids.resize(n_);
+        resize_huge(bvh.prim_ids, n_);
         // Nodes: ids [0, n) are the primitives in Morton order, [n, 2n - 1) the merges in the order made.
         nodes_ = ScratchArray<Node>(2 * n_ - 1);
         morton_ids_ = ScratchArray<std::uint32_t>(n_);

@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "boxwood/build/node_storage.hpp"
 #include "boxwood/bvh.hpp"
 #include "boxwood/parallel/thread_pool.hpp"
 
@@ -77,8 +78,8 @@ void bottom_up(std::uint32_t root, Children&& children, Visit&& visit, ThreadPoo
 template <class T, class Tree>
 [[nodiscard]] BinaryBvh<T> write_depth_first(const Tree& tree, std::uint32_t root, ThreadPool* pool) {
     BinaryBvh<T> out;
-    out.nodes.resize(tree.node_count(root));
-    out.prim_ids.resize(tree.prim_count(root));
+    allocate_nodes(out.nodes, tree.node_count(root));
+    resize_huge(out.prim_ids, tree.prim_count(root));
     // A node to write: its id, its output slot, where its children's pair goes, its first primitive slot.
     // The subtree's other nodes fill [pair, pair + node_count - 1), left child's subtree first.
     struct Item {

@@ -21,6 +21,7 @@
 #include <stdexcept>
 #include <vector>
 
+#include "boxwood/build/node_storage.hpp"
 #include "boxwood/build/config.hpp"
 #include "boxwood/bvh.hpp"
 #include "boxwood/node/wide.hpp"
@@ -81,8 +82,8 @@ public:
                 nodes += parts[k].nodes.size() - 1;
                 prims += parts[k].slots.size();
             }
-            top.nodes.resize(nodes);
-            top.slots.resize(prims);
+            resize_huge(top.nodes, nodes);
+            resize_huge(top.slots, prims);
             parallel_for(pool, 0, parts.size(), 1, [&](std::size_t b, std::size_t e) {
                 for (std::size_t k = b; k < e; ++k) {
                     const Part& part = parts[k];
@@ -101,7 +102,7 @@ public:
             });
         }
         out.nodes = std::move(top.nodes);
-        out.prim_ids.resize(top.slots.size());
+        resize_huge(out.prim_ids, top.slots.size());
         parallel_for(pool, 0, top.slots.size(), 1 << 14, [&](std::size_t b, std::size_t e) {
             for (std::size_t k = b; k < e; ++k) out.prim_ids[k] = bvh.prim_ids[top.slots[k]];
         });
