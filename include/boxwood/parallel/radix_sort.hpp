@@ -164,14 +164,13 @@ void radix_sort_pairs(std::span<Key> keys, std::span<std::uint32_t> values, std:
     Key* const ks = key_scratch.data();
     std::uint32_t* const vs = value_scratch.data();
     const unsigned digit = config.digit_bits;
-    if (config.split_threshold == 0 || n < config.split_threshold || key_bits <= digit) {
+    // The split: the top `top` bits, about 4096 pairs a bucket (none for fewer than 8192 pairs).
+    constexpr std::size_t bucket_target = 4096;
+    const unsigned top = key_bits <= digit ? 0 : std::min({digit, key_bits - 1, unsigned(std::bit_width(n / bucket_target))});
+    if (config.split_threshold == 0 || n < config.split_threshold || top == 0) {
         detail::lsd_sort(k, v, ks, vs, n, 0, key_bits, digit, chunks, pool);
         return;
     }
-
-    // The split: the top `top` bits, about 4096 pairs a bucket.
-    constexpr std::size_t bucket_target = 4096;
-    const unsigned top = std::min({digit, key_bits - 1, unsigned(std::bit_width(n / bucket_target))});
     const unsigned low = key_bits - top;
     const std::size_t buckets = std::size_t{1} << top;
     const auto counts = std::make_unique_for_overwrite<std::uint32_t[]>(chunks * buckets);
