@@ -66,17 +66,12 @@ public:
     ScratchArray() = default;
     explicit ScratchArray(std::size_t count) : size_(count) {
         const std::size_t bytes = std::max<std::size_t>(count * sizeof(T), 1);
-        if (bytes >= huge_page) {
-            align_ = std::max(huge_page, alignof(T));
-            bytes_ = (bytes + huge_page - 1) & ~(huge_page - 1);
-        } else {
-            align_ = std::max(alignof(T), alignof(std::max_align_t));
-            bytes_ = bytes;
-        }
-        data_.reset(static_cast<T*>(::operator new(bytes_, std::align_val_t{align_})));
-        data_.get_deleter() = {bytes_, align_};
+        const bool huge = bytes >= huge_page;
+        const Free storage{huge ? (bytes + huge_page - 1) & ~(huge_page - 1) : bytes,
+                           huge ? std::max(huge_page, alignof(T)) : std::max(alignof(T), alignof(std::max_align_t))};
+        data_ = {static_cast<T*>(::operator new(storage.bytes, std::align_val_t{storage.align})), storage};
 #if defined(__linux__) && defined(MADV_HUGEPAGE)
-        if (bytes >= huge_page) (void)madvise(static_cast<void*>(data_.get()), bytes_, MADV_HUGEPAGE);
+        if (huge) (void)madvise(static_cast<void*>(data_.get()), storage.bytes, MADV_HUGEPAGE);
 #endif
     }
     [[nodiscard]] T* data() const { return data_.get(); }
@@ -90,7 +85,7 @@ private:
         void operator()(T* p) const { ::operator delete(static_cast<void*>(p), bytes, std::align_val_t{align}); }
     };
     std::unique_ptr<T, Free> data_;
-    std::size_t size_ = 0, bytes_ = 0, align_ = 1;
+    std::size_t size_ = 0;
 };
 
 // A builder's node scratch.

@@ -180,39 +180,22 @@ private:
             }
             parallel_for(pool_, 0, count, grain, [&](std::size_t b, std::size_t e) {
                 auto [m, k] = counts[b / grain];
-                // Raw pointers, so that the compiler need not reload them after every store (the copies
-                // of Stats records may alias anything).
-                const T* from[6];
-                T* to[6];
-                for (int a = 0; a < 6; ++a) {
-                    from[a] = cur.c[a].get();
-                    to[a] = next.c[a].get();
-                }
-                const std::uint32_t *near = nn.get(), *id = ids.get();
-                std::uint32_t* next_id = next_ids.get();
-                const Stats* stat = stats.get();
-                Stats* next_stat = next_stats.get();
-                Node* node_out = nodes_.get() + n_ + made;
                 for (std::size_t i = b; i < e; ++i) {
-                    const std::size_t j = near[i];
-                    const bool mutual = near[j] == i;
+                    const std::size_t j = nn[i];
+                    const bool mutual = nn[j] == i;
                     if (mutual && i > j) continue;  // merged into j
-                    T c[6];
-                    for (int a = 0; a < 6; ++a) c[a] = from[a][i];
                     if (!mutual) {
-                        for (int a = 0; a < 6; ++a) to[a][k] = c[a];
-                        next_id[k] = id[i];
-                        next_stat[k++] = stat[i];
+                        next.set(k, cur.get(i));
+                        next_ids[k] = ids[i];
+                        next_stats[k++] = stats[i];
                         continue;
                     }
-                    for (int a = 0; a < 3; ++a) c[a] = std::min(c[a], from[a][j]);
-                    for (int a = 3; a < 6; ++a) c[a] = std::max(c[a], from[a][j]);
-                    const Aabb<T> box{{c[0], c[1], c[2]}, {c[3], c[4], c[5]}};
-                    const Stats both = merged(box, stat[i], stat[j]);
-                    node_out[m] = {box, {id[i], id[j]}, both.size, both.out_nodes};
-                    for (int a = 0; a < 6; ++a) to[a][k] = c[a];
-                    next_stat[k] = both;
-                    next_id[k++] = std::uint32_t(n_) + made + m++;
+                    const Aabb<T> box = merge(cur.get(i), cur.get(j));
+                    const std::uint32_t node = std::uint32_t(n_) + made + m++;
+                    next_stats[k] = merged(box, stats[i], stats[j]);
+                    nodes_[node] = {box, {ids[i], ids[j]}, next_stats[k].size, next_stats[k].out_nodes};
+                    next.set(k, box);
+                    next_ids[k++] = node;
                 }
             });
             made += merges;

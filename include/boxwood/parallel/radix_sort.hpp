@@ -98,14 +98,15 @@ void scatter_pairs(const Key* src_k, const std::uint32_t* src_v, Key* dst_k, std
 }
 
 // LSD passes over bits [lo, hi) of the n pairs at keys/values (the bits above hi equal, or ignored), digits
-// of at most digit_bits, in `chunks` chunks on the pool; the result ends at keys/values.
+// of at most digit_bits, in `chunks` chunks on the pool. The result ends at keys/values, or, without
+// `settle`, wherever the last moving pass left it: returns whether that is the scratch.
 template <class Key>
-void lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t* value_scratch, std::size_t n,
-              unsigned lo, unsigned hi, unsigned digit_bits, std::size_t chunks, ThreadPool* pool) {
+bool lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t* value_scratch, std::size_t n,
+              unsigned lo, unsigned hi, unsigned digit_bits, std::size_t chunks, ThreadPool* pool, bool settle = true) {
     if (n <= 32) {
         const Key mask = hi >= sizeof(Key) * 8 ? ~Key(0) : (Key(1) << hi) - 1;
         insertion_sort_pairs(keys, values, n, mask);
-        return;
+        return false;
     }
     const std::size_t stride = std::size_t{1} << digit_bits;
     const auto counts = std::make_unique_for_overwrite<std::uint32_t[]>(chunks * stride);
@@ -120,12 +121,14 @@ void lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t*
         std::swap(src_k, dst_k);
         std::swap(src_v, dst_v);
     }
+    if (!settle) return src_k != keys;
     if (src_k != keys) {  // an odd number of moving passes left the result in the scratch
         parallel_for(pool, 0, n, 1 << 16, [&](std::size_t b, std::size_t e) {
             std::copy(src_k + b, src_k + e, keys + b);
             std::copy(src_v + b, src_v + e, values + b);
         }, chunks == 1 ? 1 : 0);
     }
+    return false;
 }
 
 }  // namespace detail
@@ -184,14 +187,15 @@ void radix_sort_pairs(std::span<Key> keys, std::span<std::uint32_t> values, std:
     start[buckets] = std::uint32_t(n);
     detail::scatter_pairs(k, v, ks, vs, n, low, top, chunks, counts.get(), buckets, pool);
 
-    // Each bucket sorted in the scratch, with its stretch of the input as scratch, then moved back. Its
-    // digits: as few passes as digit_bits allows, each as narrow as that count allows.
+    // Each bucket sorted in the scratch, with its stretch of the input as scratch, then moved back unless
+    // its last pass already left it there. Its digits: as few passes as digit_bits allows, each as narrow
+    // as that count allows.
     const unsigned passes = (low + digit - 1) / digit, local_digit = (low + passes - 1) / passes;
     const std::size_t big = std::max<std::size_t>(std::size_t{1} << 16, n / (4 * threads));
     auto sort_bucket = [&](std::size_t d, std::size_t bucket_chunks, ThreadPool* on) {
         const std::size_t b = start[d], m = start[d + 1] - b;
         if (m == 0) return;
-        detail::lsd_sort(ks + b, vs + b, k + b, v + b, m, 0, low, local_digit, bucket_chunks, on);
+        if (detail::lsd_sort(ks + b, vs + b, k + b, v + b, m, 0, low, local_digit, bucket_chunks, on, false)) return;
         parallel_for(on, 0, m, 1 << 16, [&](std::size_t i, std::size_t e) {
             std::copy(ks + b + i, ks + b + e, k + b + i);
             std::copy(vs + b + i, vs + b + e, v + b + i);
