@@ -7,7 +7,9 @@
 #include <nanobind/stl/tuple.h>
 
 #include <array>
+#include <atomic>
 #include <chrono>
+#include <cstdint>
 #include <cmath>
 #include <limits>
 #include <mutex>
@@ -34,6 +36,14 @@ struct MeshState {
     // Set when update() rebuilt the whole tree: the builder (and optimizer) of that rebuild, which stats()
     // reports instead of the recipe's.
     std::optional<BuildRecipe<T>> rebuilt_with;
+    // Which tree this is, up to refits: a refit keeps it, anything else (build, load, partial or full rebuild)
+    // draws a new one. Two states with the same topology differ only in positions, which a refit rewrites all of.
+    std::uint64_t topology = next_topology();
+
+    static std::uint64_t next_topology() {
+        static std::atomic<std::uint64_t> counter{0};
+        return ++counter;
+    }
 
     // Whether some triangle is listed more than once (a spatial split build).
     [[nodiscard]] bool has_duplicates() const { return mesh.triangles.size() != face_count; }
@@ -178,10 +188,15 @@ public:
                 [&](std::size_t i) { return std::array<std::int64_t, 3>{f(i, 0), f(i, 1), f(i, 2)}; }, p);
             auto state = std::make_shared<MeshState<T>>();
             // Into the buffers of the state before last when nobody held it any more: copying into memory
-            // already paged in, rather than fresh pages, was most of a Python refit of a large mesh.
+            // already paged in, rather than fresh pages, was most of a Python refit of a large mesh. When that
+            // state has the old one's topology (the usual case: refits frame after frame), not even a copy:
+            // the refit below rewrites every position in it (100 MB less to move each frame for the dragon).
+            const bool same_topology = spare_topology_ == old->topology;
             state->mesh = std::move(spare_);
             spare_ = {};
-            state->mesh = old->mesh;
+            spare_topology_ = 0;
+            if (!same_topology) state->mesh = old->mesh;
+            state->topology = old->topology;
             state->face_count = nf;
             state->rebuilt_with = old->rebuilt_with;
             if (repair) {
@@ -203,15 +218,19 @@ public:
                 if (!same_policy(policy_->config(), config)) policy_.emplace(old->mesh, config);
                 policy_->set_ray_ms(ray_ms);  // the caller's ray time may change every frame: not a new reference
                 report = update<T>(state->mesh, tris, *policy_, p);
+                if (report.action != UpdateAction::refit) state->topology = MeshState<T>::next_topology();
                 if (report.action == UpdateAction::full_rebuild)
                     state->rebuilt_with = report.rebuilt_with_quality ? *config.quality_rebuild : config.rebuild;
             } else {
-                refit<T>(state->mesh, tris, p);
+                detail::refit_checked<T>(state->mesh, tris, p);  // make_triangles_into checked them
             }
             install(std::move(state));
             // The old state's buffers are kept for the next refit if this was its last holder (no query,
             // Scene or snapshot has it): a moving mesh keeps two sets of buffers, not one per frame.
-            if (old.use_count() == 1) spare_ = std::move(old->mesh);
+            if (old.use_count() == 1) {
+                spare_ = std::move(old->mesh);
+                spare_topology_ = old->topology;
+            }
         }
         if (!repair) return nb::none();
         static constexpr const char* actions[] = {"refit", "partial", "rebuild"};
@@ -593,6 +612,7 @@ private:
     // move_vertices), reused frame after frame.
     std::vector<Triangle<T>> scratch_triangles_;
     MeshBvh<T> spare_;
+    std::uint64_t spare_topology_ = 0;  // spare_'s MeshState::topology; 0 for none
     std::unique_ptr<std::mutex> mutex_ = std::make_unique<std::mutex>();
     std::unique_ptr<std::mutex> writer_mutex_ = std::make_unique<std::mutex>();
 };

@@ -143,6 +143,36 @@ def test_refits_reuse_buffers_only_when_nobody_holds_the_old_tree():
         assert np.array_equal(held.prim_id, original.prim_id) and np.allclose(held.t, original.t, rtol=1e-5)
 
 
+def test_refits_after_a_rebuild_do_not_reuse_the_old_topology():
+    # Refits write straight into the buffers of the tree before last when it has the same topology; a rebuild in
+    # between gives the tree a new one, and the next refits must not take the old buffers for it.
+    V, F = sphere()
+    bvh = boxwood.BVH(V, F)
+    rng = np.random.default_rng(7)
+    o, d = rng.uniform(-2, 2, (400, 3)), rng.normal(size=(400, 3))
+
+    def check(moved):
+        expected = boxwood.BVH(moved, F).intersect(o, d)
+        got = bvh.intersect(o, d)
+        assert np.array_equal(got.prim_id, expected.prim_id) and np.allclose(got.t, expected.t, rtol=1e-5)
+
+    actions = []
+    twin = boxwood.BVH(V, F)  # the same tree, moved by refits only: refits after a rebuild follow the rebuilt one
+    for k in range(8):
+        if k in (2, 5):  # every vertex somewhere else: the refitted tree is hopeless, the policy rebuilds
+            moved = V[rng.permutation(len(V))] * (1 + 0.05 * k)
+            report = bvh.update(moved, refit_threshold=1.01, rebuild_threshold=1.02, rebuild="fast")
+            actions.append(report["action"])
+            twin = boxwood.BVH(moved, F, quality="fast")  # what the policy's full rebuild builds
+        else:
+            moved = V * (1 + 0.05 * k) + rng.normal(0, 0.01, V.shape)
+            bvh.refit(moved)
+            twin.refit(moved)
+        check(moved)
+        assert bvh.stats()["sah_cost"] == pytest.approx(twin.stats()["sah_cost"], rel=1e-9)
+    assert actions == ["rebuild", "rebuild"]
+
+
 def _overlap(alo, ahi, blo, bhi):
     return np.all((alo <= bhi) & (blo <= ahi), axis=-1)
 

@@ -34,7 +34,7 @@ namespace boxwood {
 namespace detail {
 // Node i's box from its primitives (leaf) or its children's boxes.
 template <class T, class LeafBox>
-void refit_node(BinaryNode<T>* nodes, std::uint32_t i, LeafBox& leaf_box) {
+[[gnu::always_inline]] inline void refit_node(BinaryNode<T>* nodes, std::uint32_t i, LeafBox& leaf_box) {
     BinaryNode<T>& n = nodes[i];
     if (n.is_leaf())
         n.set_bounds(leaf_box(n.index, n.index + n.prim_count));
@@ -148,20 +148,38 @@ void refit(BinaryBvh<T>& bvh, std::span<const Aabb<T>> prim_boxes, ThreadPool* p
     }, pool);
 }
 
+namespace detail {
+template <class T>
+void check_triangle_count(const MeshBvh<T>& mesh, std::size_t count) {
+    if (count != mesh.triangles.size())
+        throw InputError("triangles", InputError::npos,
+                         "refit got " + std::to_string(count) + " triangles for a mesh of " +
+                             std::to_string(mesh.triangles.size()));
+}
+template <class T>
+void refit_checked(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, ThreadPool* pool);
+}  // namespace detail
+
 // Moves a mesh's triangles: `tris` are the new triangles in the caller's order (tris[id] replaces the
 // caller's triangle id). Rewrites mesh.triangles (leaf order) and refits every box. Throws InputError
 // ("triangles") for a wrong count or the first triangle with a non-finite vertex; nothing is changed then.
 template <class T>
 void refit(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, ThreadPool* pool = nullptr) {
-    if (tris.size() != mesh.triangles.size())
-        throw InputError("triangles", InputError::npos,
-                         "refit got " + std::to_string(tris.size()) + " triangles for a mesh of " +
-                             std::to_string(mesh.triangles.size()));
+    detail::check_triangle_count(mesh, tris.size());
     if (const std::size_t bad = detail::first_bad(tris.size(), [&](std::size_t i) {
             return !is_finite(tris[i].p0) || !is_finite(tris[i].p1) || !is_finite(tris[i].p2);
         }, pool);
         bad != InputError::npos)
         throw InputError("triangles", bad, "triangles[" + std::to_string(bad) + "] has a non-finite vertex");
+    detail::refit_checked(mesh, tris, pool);
+}
+
+namespace detail {
+// refit(mesh, tris) once tris are known to be finite (make_triangles' output is): the count is checked, the
+// values are not.
+template <class T>
+void refit_checked(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, ThreadPool* pool) {
+    check_triangle_count(mesh, tris.size());
     // The triangles into leaf order first, then the boxes from them: two passes, but each streams, and together
     // they take half the time of gathering inside the tree walk (0.9M-triangle dragon).
     const std::uint32_t* ids = mesh.bvh.prim_ids.data();
@@ -181,6 +199,7 @@ void refit(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, ThreadPool* pool
     // The wide form ray queries use keeps its topology too.
     if constexpr (std::is_same_v<T, float>) refit_wide(mesh.wide, tris, pool);
 }
+}  // namespace detail
 
 // The indexed-mesh adapter: new vertex positions for the same faces. vertex(i) and face(i) are the
 // accessors of make_triangles (input.hpp), which checks them and canonicalises zero-area triangles as a
@@ -193,7 +212,7 @@ void refit_vertices(MeshBvh<T>& mesh, std::size_t vertex_count, VertexAt&& verte
                          "refit got " + std::to_string(face_count) + " faces for a mesh of " +
                              std::to_string(mesh.triangles.size()));
     const std::vector<Triangle<T>> tris = make_triangles<T>(vertex_count, vertex, face_count, face, pool);
-    refit<T>(mesh, tris, pool);
+    detail::refit_checked<T>(mesh, tris, pool);
 }
 
 }  // namespace boxwood
