@@ -502,3 +502,29 @@ TEST(TriangleWatertight, DoubleRaysAimedAtVerticesOfAClosedSphereHitTheRing) {
 }
 
 }  // namespace
+
+// TriangleBounds (SSE on x86) gives Aabb::extend's box bit for bit, ties between +0 and -0 included, and never
+// reads past a triangle (the last one of an array ends where the page may end: ASan sees the array's end).
+TEST(TriangleBounds, EqualsExtendBitForBitWithSignedZeros) {
+    std::mt19937 rng(11);
+    const float values[] = {0.0f, -0.0f, 1.0f, -1.0f, 0.5f, -2.0f, std::numeric_limits<float>::max(),
+                            -std::numeric_limits<float>::denorm_min()};
+    std::uniform_int_distribution<int> pick(0, int(std::size(values)) - 1);
+    std::uniform_int_distribution<int> run(1, 5);
+    for (int trial = 0; trial < 2000; ++trial) {
+        const int n = run(rng);
+        std::vector<Triangle<float>> tris(static_cast<std::size_t>(n));  // exactly n: the last triangle ends the allocation
+        for (auto& t : tris)
+            for (Vec3<float>* p : {&t.p0, &t.p1, &t.p2}) *p = {values[pick(rng)], values[pick(rng)], values[pick(rng)]};
+        TriangleBounds fast;
+        Aabb<float> slow;
+        for (const auto& t : tris) {
+            fast.add(t);
+            slow.extend(t.bounds());
+        }
+        const Aabb<float> got = fast.box();
+        ASSERT_EQ(std::memcmp(&got, &slow, sizeof(got)), 0) << "trial " << trial;
+    }
+    const Aabb<float> empty = TriangleBounds{}.box(), identity;
+    EXPECT_EQ(std::memcmp(&empty, &identity, sizeof(empty)), 0);
+}

@@ -21,11 +21,17 @@
 #include <bit>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <type_traits>
 #include <utility>
 
 #include "boxwood/math/aabb.hpp"
 #include "boxwood/math/ray.hpp"
+#include "boxwood/simd/cpu.hpp"
+
+#if BOXWOOD_X86
+#include <immintrin.h>
+#endif
 
 namespace boxwood {
 
@@ -42,6 +48,48 @@ struct Triangle {
         return b;
     }
     [[nodiscard]] constexpr Vec3<T> centroid() const { return (p0 + p1 + p2) * (T(1) / T(3)); }
+};
+
+static_assert(sizeof(Triangle<float>) == 9 * sizeof(float), "a float triangle is nine packed floats");
+
+// The box of a run of float triangles, as Aabb::extend over their vertices gives it, bit for bit. On x86 it
+// takes three loads and one min and one max per vertex row with SSE (lane 3 ignored) instead of eighteen
+// scalar operations: minps(p, lo) keeps lo where the two compare equal, as min(lo, p) does (math/vec.hpp),
+// so even +0 against -0 resolves the same way; refits take every leaf box this way.
+class TriangleBounds {
+public:
+    [[gnu::always_inline]] void add(const Triangle<float>& t) {
+#if BOXWOOD_X86
+        const float* f = &t.p0.x;
+        const __m128 a = _mm_loadu_ps(f), b = _mm_loadu_ps(f + 3);
+        // p2 from floats 5-8 (not 6-9, past the triangle), rotated so that lanes 0-2 are its x, y, z.
+        const __m128 c5 = _mm_loadu_ps(f + 5), c = _mm_shuffle_ps(c5, c5, _MM_SHUFFLE(0, 3, 2, 1));
+        lo_ = _mm_min_ps(c, _mm_min_ps(b, _mm_min_ps(a, lo_)));
+        hi_ = _mm_max_ps(c, _mm_max_ps(b, _mm_max_ps(a, hi_)));
+#else
+        box_.extend(t.p0);
+        box_.extend(t.p1);
+        box_.extend(t.p2);
+#endif
+    }
+    [[nodiscard]] Aabb<float> box() const {
+#if BOXWOOD_X86
+        alignas(16) float lo[4], hi[4];
+        _mm_store_ps(lo, lo_);
+        _mm_store_ps(hi, hi_);
+        return {{lo[0], lo[1], lo[2]}, {hi[0], hi[1], hi[2]}};
+#else
+        return box_;
+#endif
+    }
+
+private:
+#if BOXWOOD_X86
+    __m128 lo_ = _mm_set1_ps(std::numeric_limits<float>::infinity());
+    __m128 hi_ = _mm_set1_ps(-std::numeric_limits<float>::infinity());
+#else
+    Aabb<float> box_;
+#endif
 };
 
 namespace detail {

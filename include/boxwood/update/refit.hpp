@@ -192,9 +192,15 @@ void refit_checked(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, ThreadPo
         }
     });
     detail::refit_boxes(mesh.bvh, [leaf_tris](std::uint32_t b, std::uint32_t e) {
-        Aabb<T> box;
-        for (std::uint32_t k = b; k < e; ++k) box.extend(leaf_tris[k].bounds());
-        return box;
+        if constexpr (std::is_same_v<T, float>) {
+            TriangleBounds box;
+            for (std::uint32_t k = b; k < e; ++k) box.add(leaf_tris[k]);
+            return box.box();
+        } else {
+            Aabb<T> box;
+            for (std::uint32_t k = b; k < e; ++k) box.extend(leaf_tris[k].bounds());
+            return box;
+        }
     }, pool);
     // The wide form ray queries use keeps its topology too.
     if constexpr (std::is_same_v<T, float>) refit_wide(mesh.wide, tris, pool);
