@@ -34,9 +34,14 @@ struct MeshBvh {
     // build_mesh_bvh unless the recipe turns it off, and rebuilt by whatever changes bvh or triangles
     // (refit, update, load) through refresh_wide. Always empty for double.
     WideMeshBvh<WideNode<8>> wide;
+    // A refit's cache (update/refit.hpp): the index into triangles of each wide block's lane 0, so a refit
+    // fills the blocks from the leaf-order triangles nearly in order. Made by the first refit, cleared by
+    // refresh_wide; only ever a hint: a refit checks each lane's id against it.
+    std::vector<std::uint32_t> wide_slots;
 
     [[nodiscard]] std::size_t bytes() const {
-        return bvh.bytes() + triangles.size() * sizeof(Triangle<T>) + wide.bytes();
+        return bvh.bytes() + triangles.size() * sizeof(Triangle<T>) + wide.bytes() +
+               wide_slots.size() * sizeof(std::uint32_t);
     }
 };
 
@@ -51,6 +56,7 @@ template <class Node = WideNode<8>>
 // `enabled` is false. Call after changing either.
 template <class T>
 void refresh_wide(MeshBvh<T>& mesh, ThreadPool* pool = nullptr, bool enabled = true) {
+    mesh.wide_slots.clear();
     if constexpr (std::is_same_v<T, float>) {
         // Leaves of up to 8 triangles (two blocks), not the collapse's 4: fewer, shallower nodes, 10-15%
         // faster rays on the 0.9M-triangle dragon for a few percent on meshes that fit in cache.

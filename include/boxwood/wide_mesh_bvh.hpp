@@ -88,19 +88,50 @@ template <class Node = WideNode<8>>
     return out;
 }
 
-// Refit: the same tree over moved triangles (caller order: tris[id] is triangle id). Every block's lanes are
-// reloaded from `tris` by the ids they hold and every child box is recomputed. Two passes: the leaf slots of
-// all nodes in parallel (each leaf's blocks are filled and its box taken from the same triangles, so every
-// block is touched once), then the inner slots children before parents: a sweep from the last node to the
-// first where every child follows its parent (the collapse's order), a reverse pre-order walk otherwise.
-// Uncompressed nodes only: a compressed tree is re-encoded from an uncompressed one.
-template <std::size_t N>
-void refit_wide(WideMeshBvh<WideNode<N>>& bvh, std::span<const Triangle<float>> tris, ThreadPool* pool = nullptr) {
+namespace detail {
+// Where refit_wide_with reads each block lane's moved triangle: lanes(k, lane, id) for lane `lane` of block k,
+// which holds triangle id; lanes.ahead(k) is called before block k is filled (a place for prefetch hints).
+//
+// By id from triangles in the caller's order, scattered: fetching a few blocks ahead halves the pass on the
+// 0.9M-triangle dragon.
+struct CallerOrderLanes {
+    const Triangle<float>* tris;
+    const TriangleBlock* blocks;
+    std::size_t block_count;
+    static constexpr std::size_t ahead_blocks = 8;
+    [[gnu::always_inline]] void ahead(std::size_t k) const {
+        if (k + ahead_blocks < block_count)
+            for (std::uint32_t id : blocks[k + ahead_blocks].prim)
+                if (id != invalid_id) prefetch(&tris[id], sizeof(Triangle<float>));
+    }
+    [[gnu::always_inline]] const Triangle<float>& operator()(std::size_t, std::size_t, std::uint32_t id) const {
+        return tris[id];
+    }
+};
+
+// From the binary tree's leaf-order triangles (MeshBvh::triangles, already moved): a wide leaf packs a run of
+// consecutive binary slots, so block k's lane l is slot block_slots[k] + l, read nearly in order. A lane whose
+// slot does not hold its id (block_slots out of date: a tree changed without refresh_wide) is read by id from
+// the caller's triangles instead, so the result never depends on block_slots.
+struct LeafOrderLanes {
+    const Triangle<float>* leaf_tris;
+    const std::uint32_t* slot_ids;  // the binary tree's prim_ids
+    std::size_t slot_count;
+    const std::uint32_t* block_slots;
+    const Triangle<float>* tris;
+    [[gnu::always_inline]] void ahead(std::size_t) const {}
+    [[gnu::always_inline]] const Triangle<float>& operator()(std::size_t k, std::size_t lane, std::uint32_t id) const {
+        const std::size_t slot = std::size_t(block_slots[k]) + lane;
+        return slot < slot_count && slot_ids[slot] == id ? leaf_tris[slot] : tris[id];
+    }
+};
+
+// refit_wide (below) with the lanes read through `lanes`.
+template <std::size_t N, class Lanes>
+void refit_wide_with(WideMeshBvh<WideNode<N>>& bvh, const Lanes& lanes, ThreadPool* pool) {
     if (bvh.empty()) return;
     WideNode<N>* nodes = bvh.nodes.data();
     TriangleBlock* blocks = bvh.blocks.data();
-    const std::size_t block_count = bvh.blocks.size();
-    constexpr std::size_t refit_prefetch_blocks = 8;
     std::atomic<bool> ordered{true};
     parallel_for(pool, 0, bvh.nodes.size(), 1 << 8, [&](std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i) {
@@ -114,21 +145,18 @@ void refit_wide(WideMeshBvh<WideNode<N>>& bvh, std::span<const Triangle<float>> 
                 }
                 Aabb<float> box;
                 for (std::uint32_t k = wide::leaf_first(w), end = k + wide::leaf_count(w); k < end; ++k) {
-                    // The triangles are read in the caller's order, scattered: fetching a few blocks ahead
-                    // halves the pass on the 0.9M-triangle dragon.
-                    if (k + refit_prefetch_blocks < block_count)
-                        for (std::uint32_t id : blocks[k + refit_prefetch_blocks].prim)
-                            if (id != invalid_id) detail::prefetch(&tris[id], sizeof(Triangle<float>));
+                    lanes.ahead(k);
                     TriangleBlock& block = blocks[k];
-                    const std::uint32_t first = block.prim[0];
                     for (std::size_t lane = 0; lane < TriangleBlock::lanes; ++lane) {
                         const std::uint32_t id = block.prim[lane];
-                        // Points only: the ids stay, and the prefetch above reads other blocks' ids from other threads.
+                        // Points only: the ids stay, and lanes.ahead may read other blocks' ids from other threads.
                         if (id != invalid_id) {
-                            block.set_points(lane, tris[id]);
-                            box.extend(tris[id].bounds());
+                            const Triangle<float>& tri = lanes(k, lane, id);
+                            block.set_points(lane, tri);
+                            box.extend(tri.bounds());
                         } else {
-                            block.set_points(lane, {tris[first].p0, tris[first].p0, tris[first].p0});  // padding point
+                            const Vec3<float> p = lanes(k, 0, block.prim[0]).p0;  // padding point
+                            block.set_points(lane, {p, p, p});
                         }
                     }
                 }
@@ -159,6 +187,18 @@ void refit_wide(WideMeshBvh<WideNode<N>>& bvh, std::span<const Triangle<float>> 
         }
     }
     for (auto it = order.rbegin(); it != order.rend(); ++it) inner_slots(*it);
+}
+}  // namespace detail
+
+// Refit: the same tree over moved triangles (caller order: tris[id] is triangle id). Every block's lanes are
+// reloaded from `tris` by the ids they hold and every child box is recomputed. Two passes: the leaf slots of
+// all nodes in parallel (each leaf's blocks are filled and its box taken from the same triangles, so every
+// block is touched once), then the inner slots children before parents: a sweep from the last node to the
+// first where every child follows its parent (the collapse's order), a reverse pre-order walk otherwise.
+// Uncompressed nodes only: a compressed tree is re-encoded from an uncompressed one.
+template <std::size_t N>
+void refit_wide(WideMeshBvh<WideNode<N>>& bvh, std::span<const Triangle<float>> tris, ThreadPool* pool = nullptr) {
+    detail::refit_wide_with(bvh, detail::CallerOrderLanes{tris.data(), bvh.blocks.data(), bvh.blocks.size()}, pool);
 }
 
 namespace detail {

@@ -194,6 +194,33 @@ TEST(Refit, WideAnyNodeOrderGivesTheSameBoxes) {
     }
 }
 
+// A mesh refit fills the wide blocks from the leaf-order triangles through MeshBvh::wide_slots, a hint each lane
+// checks: hints gone wrong (shuffled, out of range) give the same bytes, read by id instead.
+TEST(Refit, WideSlotHintsOutOfDateGiveTheSameBlocks) {
+    const auto tris = make_soup(20000, 9);
+    const auto moved = deform<float>(tris, 3.0f, 7);
+    ThreadPool pool(2);
+    MeshBvh<float> mesh = build_mesh_bvh<float>(tris, {}, &pool);
+    ASSERT_TRUE(mesh.wide_slots.empty());
+    refit<float>(mesh, moved, &pool);
+    ASSERT_EQ(mesh.wide_slots.size(), mesh.wide.blocks.size());
+    const WideMeshBvh<WideNode<8>> expected = mesh.wide;
+    std::mt19937 rng(5);
+    for (int variant = 0; variant < 3; ++variant) {
+        refit<float>(mesh, tris, &pool);
+        if (variant == 0) std::shuffle(mesh.wide_slots.begin(), mesh.wide_slots.end(), rng);
+        if (variant == 1) std::fill(mesh.wide_slots.begin(), mesh.wide_slots.end(), std::uint32_t(tris.size() - 2));
+        if (variant == 2) std::fill(mesh.wide_slots.begin(), mesh.wide_slots.end(), 0xfffffff0u);
+        refit<float>(mesh, moved, variant == 1 ? nullptr : &pool);
+        ASSERT_EQ(std::memcmp(mesh.wide.blocks.data(), expected.blocks.data(), expected.blocks.size() * sizeof(TriangleBlock)), 0)
+            << "variant " << variant;
+        ASSERT_EQ(std::memcmp(mesh.wide.nodes.data(), expected.nodes.data(), expected.nodes.size() * sizeof(WideNode<8>)), 0)
+            << "variant " << variant;
+    }
+    refresh_wide(mesh, &pool);
+    EXPECT_TRUE(mesh.wide_slots.empty());
+}
+
 TYPED_TEST(RefitTyped, BoxesOnlyRefit) {
     using T = TypeParam;
     std::mt19937 rng(3);

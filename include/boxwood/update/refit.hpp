@@ -11,6 +11,7 @@
 //
 // Wide nodes (node/wide.hpp) refit the same way: children(node) lists up to eight children and visit(node)
 // writes, for each child, the union of that child's children or primitives into the parent's child slot.
+#include <algorithm>
 #include <atomic>
 #include <cstddef>
 #include <cstdint>
@@ -158,6 +159,8 @@ void check_triangle_count(const MeshBvh<T>& mesh, std::size_t count) {
 }
 template <class T>
 void refit_checked(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, ThreadPool* pool);
+template <class T>
+[[nodiscard]] std::vector<std::uint32_t> wide_block_slots(const MeshBvh<T>& mesh);
 }  // namespace detail
 
 // Moves a mesh's triangles: `tris` are the new triangles in the caller's order (tris[id] replaces the
@@ -202,8 +205,31 @@ void refit_checked(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, ThreadPo
             return box;
         }
     }, pool);
-    // The wide form ray queries use keeps its topology too.
-    if constexpr (std::is_same_v<T, float>) refit_wide(mesh.wide, tris, pool);
+    // The wide form ray queries use keeps its topology too. Its blocks are filled from the leaf-order
+    // triangles just written, read nearly in order, rather than by id from the caller's, scattered.
+    if constexpr (std::is_same_v<T, float>) {
+        if (mesh.wide.empty()) return;
+        if (mesh.wide_slots.size() != mesh.wide.blocks.size()) mesh.wide_slots = wide_block_slots(mesh);
+        refit_wide_with(mesh.wide,
+                        LeafOrderLanes{leaf_tris, ids, mesh.bvh.prim_ids.size(), mesh.wide_slots.data(), tris.data()},
+                        pool);
+    }
+}
+
+// MeshBvh::wide_slots: where each block's lane 0 lies in mesh.triangles (any slot of its id).
+template <class T>
+[[nodiscard]] std::vector<std::uint32_t> wide_block_slots(const MeshBvh<T>& mesh) {
+    std::uint32_t max_id = 0;
+    for (const std::uint32_t id : mesh.bvh.prim_ids) max_id = std::max(max_id, id);
+    std::vector<std::uint32_t> slot_of;
+    resize_huge(slot_of, std::size_t(max_id) + 1);
+    for (std::size_t k = 0; k < mesh.bvh.prim_ids.size(); ++k) slot_of[mesh.bvh.prim_ids[k]] = std::uint32_t(k);
+    std::vector<std::uint32_t> out(mesh.wide.blocks.size());
+    for (std::size_t k = 0; k < out.size(); ++k) {
+        const std::uint32_t id = mesh.wide.blocks[k].prim[0];
+        out[k] = id < slot_of.size() ? slot_of[id] : 0;  // 0: a hint that fails its check, never a bad read
+    }
+    return out;
 }
 }  // namespace detail
 
