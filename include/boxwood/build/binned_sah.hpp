@@ -135,7 +135,7 @@ private:
         const std::size_t n = boxes_.size();
         BinaryBvh<T> bvh;
         if (n == 0) return bvh;
-        resize_huge(refs_, n);
+        refs_ = ScratchArray<Ref>(n);
         const std::size_t grain = 16384;
         // Per-chunk bounds, reduced in order so the result does not depend on thread timing.
         std::vector<std::pair<Aabb<T>, Aabb<T>>> partial((n + grain - 1) / grain);
@@ -151,7 +151,9 @@ private:
         Aabb<T> root_box, root_centers;
         for (const auto& [b, c] : partial) { root_box.extend(b); root_centers.extend(c); }
 
-        allocate_nodes(nodes_, 2 * n - 1);
+        // Scratch (from the scratch cache, not zeroed: every node below node_count_ is written); the
+        // output is a copy of the used part, in depth-first order.
+        nodes_ = ScratchArray<BinaryNode<T>>(2 * n - 1);
         nodes_[0].set_bounds(root_box);
         node_count_.store(1);
         {
@@ -160,11 +162,18 @@ private:
             detail::build_top_down(Item{0, 0, n, 0, root_centers}, split_node, config_.task_threshold, pool_ ? &group : nullptr);
             group.wait();
         }
-        nodes_.resize(node_count_.load());
+        const std::span<const BinaryNode<T>> built(nodes_.data(), node_count_.load());
 
         resize_huge(bvh.prim_ids, n);
-        for (std::size_t i = 0; i < n; ++i) bvh.prim_ids[i] = refs_[i].id;
-        bvh.nodes = pool_ ? depth_first_order(nodes_) : std::move(nodes_);
+        parallel_for(pool_, 0, n, grain, [&](std::size_t b, std::size_t e) {
+            for (std::size_t i = b; i < e; ++i) bvh.prim_ids[i] = refs_[i].id;
+        });
+        if (pool_) {
+            bvh.nodes = depth_first_order(built);
+        } else {  // one thread allocates nodes in depth-first order already
+            allocate_nodes(bvh.nodes, built.size());
+            std::copy(built.begin(), built.end(), bvh.nodes.begin());
+        }
         return bvh;
     }
 
@@ -253,8 +262,7 @@ private:
             // No usable SAH split (all centres equal, or the depth guard): median along the widest axis.
             const std::size_t axis = largest_axis(extent);
             mid = item.begin + n / 2;
-            std::nth_element(refs_.begin() + std::ptrdiff_t(item.begin), refs_.begin() + std::ptrdiff_t(mid),
-                             refs_.begin() + std::ptrdiff_t(item.end),
+            std::nth_element(refs_.data() + item.begin, refs_.data() + mid, refs_.data() + item.end,
                              [axis](const Ref& a, const Ref& b) { return a.center()[axis] < b.center()[axis]; });
             for (std::size_t k = item.begin; k < mid; ++k) { left_box.extend(refs_[k].box); left_centers.extend(refs_[k].center()); }
             for (std::size_t k = mid; k < item.end; ++k) { right_box.extend(refs_[k].box); right_centers.extend(refs_[k].center()); }
@@ -472,8 +480,8 @@ private:
     std::span<const Aabb<T>> boxes_;
     Config config_;
     ThreadPool* pool_;
-    std::vector<Ref> refs_;
-    std::vector<BinaryNode<T>> nodes_;
+    ScratchArray<Ref> refs_;
+    ScratchArray<BinaryNode<T>> nodes_;
     std::atomic<std::uint32_t> node_count_{0};
 };
 

@@ -1,8 +1,10 @@
 #pragma once
 // Node order of a built binary tree.
 #include <cstdint>
+#include <span>
 #include <vector>
 
+#include "boxwood/build/node_storage.hpp"
 #include "boxwood/node/binary.hpp"
 
 namespace boxwood {
@@ -11,8 +13,9 @@ namespace boxwood {
 // sibling pairs kept adjacent), so that a parallel build's bytes do not depend on how tasks were scheduled.
 // `in` must be a valid tree rooted at in[0] in which every node is reachable.
 template <class T>
-[[nodiscard]] std::vector<BinaryNode<T>> depth_first_order(const std::vector<BinaryNode<T>>& in) {
-    std::vector<BinaryNode<T>> out(in.size());
+[[nodiscard]] std::vector<BinaryNode<T>> depth_first_order(std::span<const BinaryNode<T>> in) {
+    std::vector<BinaryNode<T>> out;
+    allocate_nodes(out, in.size());
     if (in.empty()) return out;
     out[0] = in[0];
     std::vector<std::uint32_t> stack{0};  // indices into out whose children are still to be copied
@@ -31,6 +34,11 @@ template <class T>
         next += 2;
     }
     return out;
+}
+
+template <class T>
+[[nodiscard]] std::vector<BinaryNode<T>> depth_first_order(const std::vector<BinaryNode<T>>& in) {
+    return depth_first_order(std::span<const BinaryNode<T>>(in));
 }
 
 }  // namespace boxwood
