@@ -22,12 +22,11 @@ echo "== C++ tests (TSan: the thread pool and every test that runs one structure
 cmake -S . -B build/tsan -G Ninja "${SAN_FLAGS[@]}" -DBOXWOOD_SANITIZE=thread >/dev/null
 # One target per way threads meet: the pool itself, the parallel builders (binned SAH, LBVH, PLOC) and the
 # parallel radix sort (its split into buckets sorted by separate threads) that every other builder's tasks are
-# made of, the scratch cache their arrays come from, the batch entry points every query shares (closest
-# point), and each structure that is queried or updated from several threads (scene, refit, update policy,
-# dynamic tree, wide traversal, packets).
+# made of, the batch entry points every query shares (closest point), and each structure that is queried or
+# updated from several threads (scene, refit, update policy, dynamic tree, wide traversal, packets).
 cmake --build build/tsan -j "$JOBS" --target test_thread_pool test_binned_sah test_lbvh test_ploc test_morton_sort \
-    test_node_storage test_scene test_refit test_dynamic_tree test_update_policy test_wide_traverse test_closest_point test_packet
-TSAN_REGEX="ThreadPool|Parallel|BinnedSah\\.|RadixSort|ScratchCacheThreads\\.|Scene\\.BatchEqualsSingleAcrossThreads|RefitThreads\\."
+    test_scene test_refit test_dynamic_tree test_update_policy test_wide_traverse test_closest_point test_packet
+TSAN_REGEX="ThreadPool|Parallel|BinnedSah\\.|RadixSort|Scene\\.BatchEqualsSingleAcrossThreads|RefitThreads\\."
 TSAN_REGEX+="|DynamicTreeThreads\\.|UpdatePolicy\\.PartialRebuildBytesDoNotDependOnThreads"
 TSAN_REGEX+="|WideTraverse\\.BatchesAndConcurrentQueries|BatchesAndThreadsAgree|ThreadCountDoesNotChangeBytes"
 TSAN_REGEX+="|PacketTest\\.BatchesGiveTheSameResultsWithPacketsOnAndOff|PacketTest\\.BatchesTakeTheHybridWalkAndAgree"

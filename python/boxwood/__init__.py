@@ -13,11 +13,9 @@ from .dynamic import DynamicTree
 from .instances import Scene
 from .queries import collide, distance
 from .results import ClosestPoints, MeshDistance, SceneClosestPoints, SceneHits
-from .threads import (get_num_threads, scratch_cache_bytes, scratch_cache_limit, set_num_threads,
-                      set_scratch_cache_limit, threads)
+from .threads import get_num_threads, set_num_threads, threads
 
 __all__ = ["BVH", "Hit", "Hits", "BUILDERS", "OPTIMIZERS", "QUALITIES", "load", "get_num_threads",
-           "set_num_threads", "threads", "scratch_cache_limit", "scratch_cache_bytes", "set_scratch_cache_limit",
-           "Scene", "DynamicTree", "collide", "distance", "ClosestPoints",
+           "set_num_threads", "threads", "Scene", "DynamicTree", "collide", "distance", "ClosestPoints",
            "SceneHits", "SceneClosestPoints", "MeshDistance", "__version__"]
 __version__ = "0.1.0"

@@ -24,17 +24,6 @@ def set_num_threads(n: object | None) -> None:
     Resizes boxwood's pool to n threads (None or 0: one per hardware thread).
     """
 
-def scratch_cache_limit() -> int:
-    """The most bytes of freed build scratch kept for later builds."""
-
-def scratch_cache_bytes() -> int:
-    """Bytes of build scratch the cache holds now."""
-
-def set_scratch_cache_limit(nbytes: object) -> None:
-    """
-    Sets the most bytes of freed build scratch kept for later builds (0: none).
-    """
-
 class MeshBvhF32:
     def __init__(self, vertices: Annotated[NDArray, dict(device='cpu', writable=False)], faces: Annotated[NDArray, dict(device='cpu', writable=False)], builder: str | None, optimizer: str | None, quality: str | None, settings: dict, threads: object | None) -> None: ...
 

@@ -1,13 +1,7 @@
-"""boxwood's process-wide resources: the thread pool (its size, and a context manager that sets it for a
-block) and the cache of build scratch memory.
+"""boxwood's thread pool: its size, and a context manager that sets it for a block.
 
 Every build and batch query runs on one pool of threads created once (not per call). Its size is the most
 threads any call uses; ``threads=k`` on a call caps that call at k of them.
-
-Builds take their scratch arrays (Morton codes, sort buffers, the builder's node scratch: about 70 MB for a
-million triangles) from a cache of blocks freed by earlier builds, so a mesh rebuilt every frame does not
-pay the kernel for zeroing fresh pages each time. The cache holds at most ``scratch_cache_limit()`` bytes
-(256 MB by default); ``set_scratch_cache_limit(0)`` frees it and keeps nothing.
 """
 from __future__ import annotations
 
@@ -17,8 +11,7 @@ from collections.abc import Iterator
 
 from . import _core
 
-__all__ = ["get_num_threads", "set_num_threads", "threads", "scratch_cache_limit", "scratch_cache_bytes",
-           "set_scratch_cache_limit"]
+__all__ = ["get_num_threads", "set_num_threads", "threads"]
 
 _lock = threading.Lock()
 
@@ -53,21 +46,3 @@ def threads(n: int | None) -> Iterator[None]:
         yield
     finally:
         set_num_threads(before)
-
-
-def scratch_cache_limit() -> int:
-    """The most bytes of freed build scratch the process keeps for later builds (default 256 MB)."""
-    return int(_core.scratch_cache_limit())
-
-
-def scratch_cache_bytes() -> int:
-    """Bytes of freed build scratch the cache holds now."""
-    return int(_core.scratch_cache_bytes())
-
-
-def set_scratch_cache_limit(nbytes: int) -> None:
-    """Keeps at most ``nbytes`` of freed build scratch for later builds, freeing the oldest blocks past it;
-    0 frees the cache and turns it off. Process-wide and thread-safe."""
-    if isinstance(nbytes, bool) or not isinstance(nbytes, int) or nbytes < 0:
-        raise ValueError(f"set_scratch_cache_limit: nbytes must be an int >= 0, got {nbytes!r}")
-    _core.set_scratch_cache_limit(nbytes)

@@ -2,7 +2,6 @@
 #include <mutex>
 #include <thread>
 
-#include "boxwood/build/node_storage.hpp"
 #include "common.hpp"
 
 namespace boxwood::python {
@@ -58,17 +57,6 @@ void register_threads(nb::module_& m) {
             set_pool_size(std::size_t(k));
         },
         nb::arg("n").none(), "Resizes boxwood's pool to n threads (None or 0: one per hardware thread).");
-    m.def("scratch_cache_limit", &boxwood::scratch_cache_limit,
-          "The most bytes of freed build scratch kept for later builds.");
-    m.def("scratch_cache_bytes", &boxwood::scratch_cache_bytes, "Bytes of build scratch the cache holds now.");
-    m.def(
-        "set_scratch_cache_limit",
-        [](nb::handle n) {
-            const long long k = nb::cast<long long>(n);
-            if (k < 0) throw nb::value_error("set_scratch_cache_limit: the limit must be >= 0 bytes");
-            boxwood::set_scratch_cache_limit(std::size_t(k));
-        },
-        nb::arg("nbytes"), "Sets the most bytes of freed build scratch kept for later builds (0: none).");
 }
 
 }  // namespace boxwood::python

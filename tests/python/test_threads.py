@@ -105,26 +105,3 @@ def test_builds_from_many_threads_at_once():
     for t in ts:
         t.join()
     assert costs == [expect] * 4
-
-
-def test_scratch_cache_keeps_build_scratch_within_its_limit():
-    limit = boxwood.scratch_cache_limit()
-    assert limit == 256 << 20
-    try:
-        V, F = GENERATED["soup"](60000)  # LBVH's node scratch alone: 2 * 60k nodes of 32 bytes
-        boxwood.set_scratch_cache_limit(64 << 20)
-        first = boxwood.BVH(V, F, builder="lbvh")
-        held = boxwood.scratch_cache_bytes()
-        assert 0 < held <= 64 << 20 and held % (2 << 20) == 0
-        again = boxwood.BVH(V, F, builder="lbvh")  # reuses the blocks: same tree
-        assert boxwood.scratch_cache_bytes() == held
-        assert first.stats()["sah_cost"] == again.stats()["sah_cost"]
-        boxwood.set_scratch_cache_limit(0)
-        assert boxwood.scratch_cache_bytes() == 0 and boxwood.scratch_cache_limit() == 0
-        boxwood.BVH(V, F, builder="lbvh")
-        assert boxwood.scratch_cache_bytes() == 0
-        for bad in (-1, 1.5, "2", True, None):
-            with pytest.raises(ValueError):
-                boxwood.set_scratch_cache_limit(bad)
-    finally:
-        boxwood.set_scratch_cache_limit(limit)
