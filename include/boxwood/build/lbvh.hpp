@@ -101,7 +101,9 @@ private:
         // than the range's common prefix with a's. Such an index's code differs from a's only below the
         // highest bit in which b's does: (codes[a] ^ codes[i]) < bit_floor(codes[a] ^ codes[b]). Where the
         // range's codes are all equal the index decides, and the last index that shares a's bits above the
-        // highest bit of a ^ b is a with the bits below it set. (The search compiles to conditional moves.)
+        // highest bit of a ^ b is a with the bits below it set. (The search compiles to conditional moves.
+        // Counting the passing codes of the last 8 or 16 with vector compares instead of the last steps was
+        // 3-4% slower on the dragon.)
         [[nodiscard]] std::uint32_t split(std::uint32_t a, std::uint32_t b) const {
             if (b == a + 1) return a;
             const Key ca = codes[a], differ = ca ^ codes[b];
@@ -132,23 +134,29 @@ private:
         // contract's layout (its children's pair first, then the left child's descendants, then the
         // right's). Inner nodes' child indices are relative to region; leaves index the sorted primitives.
         Part place(const Sub& s, BinaryNode<T>& node, BinaryNode<T>* region, std::uint32_t& end) const {
-            if (s.a == s.b) {
-                // Leaves come in sorted order but their boxes in input order: fetch ahead, or every leaf
-                // waits for a cache miss.
-                if (s.a + prefetch_distance < n) __builtin_prefetch(boxes + ids[s.a + prefetch_distance]);
-                const Aabb<T>& box = boxes[ids[s.a]];
-                node.lo = box.lo;
-                node.hi = box.hi;
-                node.index = s.a;
-                node.prim_count = 1;
-                return {box, ci * double(box.half_area())};
-            }
+            return s.a == s.b ? leaf(s.a, node) : inner(s, node, region, end);
+        }
+
+        // A one-primitive leaf, written where the caller is (not a call of its own: half the nodes are these).
+        [[gnu::always_inline]] Part leaf(std::uint32_t a, BinaryNode<T>& node) const {
+            // Leaves come in sorted order but their boxes in input order: fetch ahead, or every leaf waits
+            // for a cache miss.
+            if (a + prefetch_distance < n) __builtin_prefetch(boxes + ids[a + prefetch_distance]);
+            const Aabb<T>& box = boxes[ids[a]];
+            node.lo = box.lo;
+            node.hi = box.hi;
+            node.index = a;
+            node.prim_count = 1;
+            return {box, ci * double(box.half_area())};
+        }
+
+        Part inner(const Sub& s, BinaryNode<T>& node, BinaryNode<T>* region, std::uint32_t& end) const {
             Sub c[2];
             children(s, c);
             const std::uint32_t pair = end;
             end += 2;
-            const Part l = place(c[0], region[pair], region, end);
-            const Part r = place(c[1], region[pair + 1], region, end);
+            const Part l = c[0].a == c[0].b ? leaf(c[0].a, region[pair]) : inner(c[0], region[pair], region, end);
+            const Part r = c[1].a == c[1].b ? leaf(c[1].a, region[pair + 1]) : inner(c[1], region[pair + 1], region, end);
             const Aabb<T> box{min(l.box.lo, r.box.lo), max(l.box.hi, r.box.hi)};
             node.lo = box.lo;
             node.hi = box.hi;

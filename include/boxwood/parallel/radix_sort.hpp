@@ -131,6 +131,58 @@ bool lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t*
     return false;
 }
 
+// lsd_sort for one thread and a part that fits in cache (a bucket of the split below): the counts of every
+// digit in one read of the keys, kept on the stack (no allocation per bucket), then one scatter per digit
+// that moves anything. Same passes, digits and stable result as lsd_sort; bits [0, hi), at most
+// max_passes digits of at most max_digit_bits. Returns whether the result is in the scratch.
+inline constexpr unsigned cached_max_passes = 6, cached_max_digit_bits = 11;
+template <class Key>
+bool cached_lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t* value_scratch, std::size_t n,
+                     unsigned hi, unsigned digit_bits) {
+    if (n <= 32) {
+        const Key mask = hi >= sizeof(Key) * 8 ? ~Key(0) : (Key(1) << hi) - 1;
+        insertion_sort_pairs(keys, values, n, mask);
+        return false;
+    }
+    const unsigned passes = (hi + digit_bits - 1) / digit_bits;
+    const std::size_t buckets = std::size_t{1} << digit_bits;
+    std::uint32_t counts[cached_max_passes][std::size_t{1} << cached_max_digit_bits];
+    for (unsigned p = 0; p < passes; ++p) std::fill(counts[p], counts[p] + buckets, 0u);
+    Key masks[cached_max_passes];  // the last digit may be narrower, and bits from hi on are not the key's
+    for (unsigned p = 0; p < passes; ++p) masks[p] = (Key(1) << std::min(digit_bits, hi - p * digit_bits)) - 1;
+    for (std::size_t i = 0; i < n; ++i) {
+        const Key k = keys[i];
+        for (unsigned p = 0; p < passes; ++p) ++counts[p][(k >> (p * digit_bits)) & masks[p]];
+    }
+    Key* src_k = keys;
+    std::uint32_t* src_v = values;
+    Key* dst_k = key_scratch;
+    std::uint32_t* dst_v = value_scratch;
+    for (unsigned p = 0; p < passes; ++p) {
+        const unsigned shift = p * digit_bits;
+        const Key m = masks[p];
+        std::uint32_t* c = counts[p];
+        std::uint32_t sum = 0;
+        bool moves = true;
+        for (std::size_t d = 0; d <= std::size_t(m); ++d) {
+            const std::uint32_t k = c[d];
+            if (k == n) moves = false;
+            c[d] = sum;
+            sum += k;
+        }
+        if (!moves) continue;
+        for (std::size_t i = 0; i < n; ++i) {
+            const Key k = src_k[i];
+            const std::uint32_t at = c[(k >> shift) & m]++;
+            dst_k[at] = k;
+            dst_v[at] = src_v[i];
+        }
+        std::swap(src_k, dst_k);
+        std::swap(src_v, dst_v);
+    }
+    return src_k != keys;
+}
+
 }  // namespace detail
 
 // Sorts keys[i] (and values[i] with it) by (key & low key_bits mask), stably. The scratch spans, at least
@@ -195,7 +247,11 @@ void radix_sort_pairs(std::span<Key> keys, std::span<std::uint32_t> values, std:
     auto sort_bucket = [&](std::size_t d, std::size_t bucket_chunks, ThreadPool* on) {
         const std::size_t b = start[d], m = start[d + 1] - b;
         if (m == 0) return;
-        if (detail::lsd_sort(ks + b, vs + b, k + b, v + b, m, 0, low, local_digit, bucket_chunks, on, false)) return;
+        const bool in_input = on == nullptr && local_digit <= detail::cached_max_digit_bits &&
+                                      passes <= detail::cached_max_passes
+                                  ? detail::cached_lsd_sort(ks + b, vs + b, k + b, v + b, m, low, local_digit)
+                                  : detail::lsd_sort(ks + b, vs + b, k + b, v + b, m, 0, low, local_digit, bucket_chunks, on, false);
+        if (in_input) return;
         parallel_for(on, 0, m, 1 << 16, [&](std::size_t i, std::size_t e) {
             std::copy(ks + b + i, ks + b + e, k + b + i);
             std::copy(vs + b + i, vs + b + e, v + b + i);
