@@ -131,11 +131,12 @@ bool lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t*
     return false;
 }
 
-// lsd_sort for one thread and a part that fits in cache (a bucket of the split below): the counts of every
-// digit in one read of the keys, kept on the stack (no allocation per bucket), then one scatter per digit
-// that moves anything. Same passes, digits and stable result as lsd_sort; bits [0, hi), at most
-// max_passes digits of at most max_digit_bits. Returns whether the result is in the scratch.
-inline constexpr unsigned cached_max_passes = 6, cached_max_digit_bits = 11;
+// lsd_sort for one thread and a part that fits in cache (a bucket of the split below, or a small input):
+// the counts of every digit in one read of the keys, kept on the stack (no allocation), then one scatter
+// per digit that moves anything. Bits [0, hi) in digits of digit_bits; passes * 2^digit_bits at most
+// cached_counts. Stable, so the order is lsd_sort's whatever the digits. Returns whether the result is in
+// the scratch.
+inline constexpr std::size_t cached_counts = 6 << 11;
 template <class Key>
 bool cached_lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t* value_scratch, std::size_t n,
                      unsigned hi, unsigned digit_bits) {
@@ -146,13 +147,13 @@ bool cached_lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::ui
     }
     const unsigned passes = (hi + digit_bits - 1) / digit_bits;
     const std::size_t buckets = std::size_t{1} << digit_bits;
-    std::uint32_t counts[cached_max_passes][std::size_t{1} << cached_max_digit_bits];
-    for (unsigned p = 0; p < passes; ++p) std::fill(counts[p], counts[p] + buckets, 0u);
-    Key masks[cached_max_passes];  // the last digit may be narrower, and bits from hi on are not the key's
+    std::uint32_t counts[cached_counts];
+    std::fill(counts, counts + passes * buckets, 0u);
+    Key masks[sizeof(Key) * 8];  // the last digit may be narrower, and bits from hi on are not the key's
     for (unsigned p = 0; p < passes; ++p) masks[p] = (Key(1) << std::min(digit_bits, hi - p * digit_bits)) - 1;
     for (std::size_t i = 0; i < n; ++i) {
         const Key k = keys[i];
-        for (unsigned p = 0; p < passes; ++p) ++counts[p][(k >> (p * digit_bits)) & masks[p]];
+        for (unsigned p = 0; p < passes; ++p) ++counts[p * buckets + ((k >> (p * digit_bits)) & masks[p])];
     }
     Key* src_k = keys;
     std::uint32_t* src_v = values;
@@ -161,7 +162,7 @@ bool cached_lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::ui
     for (unsigned p = 0; p < passes; ++p) {
         const unsigned shift = p * digit_bits;
         const Key m = masks[p];
-        std::uint32_t* c = counts[p];
+        std::uint32_t* c = counts + p * buckets;
         std::uint32_t sum = 0;
         bool moves = true;
         for (std::size_t d = 0; d <= std::size_t(m); ++d) {
@@ -181,6 +182,16 @@ bool cached_lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::ui
         std::swap(src_v, dst_v);
     }
     return src_k != keys;
+}
+
+// Digits for cached_lsd_sort of n pairs on `bits` bits: no wider than `widest` nor than about n buckets
+// (clearing and summing 2048 counts per pass costs more than sorting a few hundred pairs), and within its
+// counts; 0 where no width fits.
+[[nodiscard]] inline unsigned cached_digit_bits(std::size_t n, unsigned bits, unsigned widest) {
+    unsigned d = std::min({widest, 11u, std::max(4u, unsigned(std::bit_width(n)) - 1)});
+    for (; d >= 1; --d)
+        if (((bits + d - 1) / d) * (std::size_t{1} << d) <= cached_counts) return d;
+    return 0;
 }
 
 }  // namespace detail
@@ -223,6 +234,14 @@ void radix_sort_pairs(std::span<Key> keys, std::span<std::uint32_t> values, std:
     constexpr std::size_t bucket_target = 4096;
     const unsigned top = key_bits <= digit ? 0 : std::min({digit, key_bits - 1, unsigned(std::bit_width(n / bucket_target))});
     if (config.split_threshold == 0 || n < config.split_threshold || top == 0) {
+        // One thread: in cache, with digits narrowed to the input (HLBVH sorts many small clusters).
+        if (const unsigned d = chunks == 1 ? detail::cached_digit_bits(n, key_bits, digit) : 0; d != 0) {
+            if (detail::cached_lsd_sort(k, v, ks, vs, n, key_bits, d)) {
+                std::copy(ks, ks + n, k);
+                std::copy(vs, vs + n, v);
+            }
+            return;
+        }
         detail::lsd_sort(k, v, ks, vs, n, 0, key_bits, digit, chunks, pool);
         return;
     }
@@ -247,10 +266,9 @@ void radix_sort_pairs(std::span<Key> keys, std::span<std::uint32_t> values, std:
     auto sort_bucket = [&](std::size_t d, std::size_t bucket_chunks, ThreadPool* on) {
         const std::size_t b = start[d], m = start[d + 1] - b;
         if (m == 0) return;
-        const bool in_input = on == nullptr && local_digit <= detail::cached_max_digit_bits &&
-                                      passes <= detail::cached_max_passes
-                                  ? detail::cached_lsd_sort(ks + b, vs + b, k + b, v + b, m, low, local_digit)
-                                  : detail::lsd_sort(ks + b, vs + b, k + b, v + b, m, 0, low, local_digit, bucket_chunks, on, false);
+        const unsigned cached = on == nullptr ? detail::cached_digit_bits(m, low, local_digit) : 0;
+        const bool in_input = cached != 0 ? detail::cached_lsd_sort(ks + b, vs + b, k + b, v + b, m, low, cached)
+                                          : detail::lsd_sort(ks + b, vs + b, k + b, v + b, m, 0, low, local_digit, bucket_chunks, on, false);
         if (in_input) return;
         parallel_for(on, 0, m, 1 << 16, [&](std::size_t i, std::size_t e) {
             std::copy(ks + b + i, ks + b + e, k + b + i);
