@@ -151,8 +151,9 @@ private:
         Aabb<T> root_box, root_centers;
         for (const auto& [b, c] : partial) { root_box.extend(b); root_centers.extend(c); }
 
-        // Scratch (from the scratch cache, not zeroed: every node below node_count_ is written); the
-        // output is a copy of the used part, in depth-first order.
+        // Uninitialised scratch (every node below node_count_ is written before it is read; zeroing 2n nodes
+        // took one thread while the others waited); the output is a copy of the used part, in depth-first
+        // order.
         nodes_ = ScratchArray<BinaryNode<T>>(2 * n - 1);
         nodes_[0].set_bounds(root_box);
         node_count_.store(1);
