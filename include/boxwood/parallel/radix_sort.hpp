@@ -78,6 +78,18 @@ bool digit_offsets(const Key* keys, std::size_t n, unsigned shift, unsigned bits
     return moves;
 }
 
+// Pairs [b, e) moved to the slots `offset` gives their digit (k >> shift) & mask, each slot advanced as used.
+template <class Key>
+void scatter_range(const Key* src_k, const std::uint32_t* src_v, Key* dst_k, std::uint32_t* dst_v, std::size_t b,
+                   std::size_t e, unsigned shift, Key mask, std::uint32_t* offset) {
+    for (std::size_t i = b; i < e; ++i) {
+        const Key k = src_k[i];
+        const std::uint32_t at = offset[(k >> shift) & mask]++;
+        dst_k[at] = k;
+        dst_v[at] = src_v[i];
+    }
+}
+
 // The scatter of one pass: each chunk moves its pairs to the slots digit_offsets gave it.
 template <class Key>
 void scatter_pairs(const Key* src_k, const std::uint32_t* src_v, Key* dst_k, std::uint32_t* dst_v, std::size_t n,
@@ -85,21 +97,21 @@ void scatter_pairs(const Key* src_k, const std::uint32_t* src_v, Key* dst_k, std
                    ThreadPool* pool) {
     const Key mask = (Key(1) << bits) - 1;
     parallel_for(pool, 0, chunks, 1, [&](std::size_t cb, std::size_t ce) {
-        for (std::size_t c = cb; c < ce; ++c) {
-            std::uint32_t* offset = counts + c * stride;
-            for (std::size_t i = c * n / chunks, e = (c + 1) * n / chunks; i < e; ++i) {
-                const Key k = src_k[i];
-                const std::uint32_t at = offset[(k >> shift) & mask]++;
-                dst_k[at] = k;
-                dst_v[at] = src_v[i];
-            }
-        }
+        for (std::size_t c = cb; c < ce; ++c)
+            scatter_range(src_k, src_v, dst_k, dst_v, c * n / chunks, (c + 1) * n / chunks, shift, mask,
+                          counts + c * stride);
     });
 }
 
+template <class Key>
+bool cached_lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t* value_scratch, std::size_t n,
+                     unsigned lo, unsigned hi, unsigned digit_bits);
+[[nodiscard]] inline unsigned cached_digit_bits(std::size_t n, unsigned bits, unsigned widest);
+
 // LSD passes over bits [lo, hi) of the n pairs at keys/values (the bits above hi equal, or ignored), digits
-// of at most digit_bits, in `chunks` chunks on the pool. The result ends at keys/values, or, without
-// `settle`, wherever the last moving pass left it: returns whether that is the scratch.
+// of at most digit_bits, in `chunks` chunks on the pool; one chunk (one thread) takes cached_lsd_sort, its
+// digits narrowed to the input. The result ends at keys/values, or, without `settle`, wherever the last
+// moving pass left it: returns whether that is the scratch.
 template <class Key>
 bool lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t* value_scratch, std::size_t n,
               unsigned lo, unsigned hi, unsigned digit_bits, std::size_t chunks, ThreadPool* pool, bool settle = true) {
@@ -108,51 +120,52 @@ bool lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t*
         insertion_sort_pairs(keys, values, n, mask);
         return false;
     }
-    const std::size_t stride = std::size_t{1} << digit_bits;
-    const auto counts = std::make_unique_for_overwrite<std::uint32_t[]>(chunks * stride);
-    Key* src_k = keys;
-    std::uint32_t* src_v = values;
-    Key* dst_k = key_scratch;
-    std::uint32_t* dst_v = value_scratch;
-    for (unsigned shift = lo; shift < hi; shift += digit_bits) {
-        const unsigned bits = std::min(digit_bits, hi - shift);
-        if (!digit_offsets(src_k, n, shift, bits, chunks, counts.get(), stride, pool)) continue;
-        scatter_pairs(src_k, src_v, dst_k, dst_v, n, shift, bits, chunks, counts.get(), stride, pool);
-        std::swap(src_k, dst_k);
-        std::swap(src_v, dst_v);
+    bool in_scratch = false;
+    if (const unsigned d = chunks == 1 ? cached_digit_bits(n, hi - lo, digit_bits) : 0; d != 0) {
+        in_scratch = cached_lsd_sort(keys, values, key_scratch, value_scratch, n, lo, hi, d);
+    } else {
+        const std::size_t stride = std::size_t{1} << digit_bits;
+        const auto counts = std::make_unique_for_overwrite<std::uint32_t[]>(chunks * stride);
+        Key* src_k = keys;
+        std::uint32_t* src_v = values;
+        Key* dst_k = key_scratch;
+        std::uint32_t* dst_v = value_scratch;
+        for (unsigned shift = lo; shift < hi; shift += digit_bits) {
+            const unsigned bits = std::min(digit_bits, hi - shift);
+            if (!digit_offsets(src_k, n, shift, bits, chunks, counts.get(), stride, pool)) continue;
+            scatter_pairs(src_k, src_v, dst_k, dst_v, n, shift, bits, chunks, counts.get(), stride, pool);
+            std::swap(src_k, dst_k);
+            std::swap(src_v, dst_v);
+        }
+        in_scratch = src_k != keys;
     }
-    if (!settle) return src_k != keys;
-    if (src_k != keys) {  // an odd number of moving passes left the result in the scratch
+    if (!settle) return in_scratch;
+    if (in_scratch) {  // an odd number of moving passes left the result in the scratch
         parallel_for(pool, 0, n, 1 << 16, [&](std::size_t b, std::size_t e) {
-            std::copy(src_k + b, src_k + e, keys + b);
-            std::copy(src_v + b, src_v + e, values + b);
+            std::copy(key_scratch + b, key_scratch + e, keys + b);
+            std::copy(value_scratch + b, value_scratch + e, values + b);
         }, chunks == 1 ? 1 : 0);
     }
     return false;
 }
 
-// lsd_sort for one thread and a part that fits in cache (a bucket of the split below, or a small input):
-// the counts of every digit in one read of the keys, kept on the stack (no allocation), then one scatter
-// per digit that moves anything. Bits [0, hi) in digits of digit_bits; passes * 2^digit_bits at most
-// cached_counts. Stable, so the order is lsd_sort's whatever the digits. Returns whether the result is in
-// the scratch.
+// lsd_sort's passes on one thread (a bucket of the split below, or an input too small for the pool): the
+// counts of every digit in one read of the keys, kept on the stack (no allocation), then one scatter per
+// digit that moves anything. Bits [lo, hi) in digits of digit_bits; passes * 2^digit_bits at most
+// cached_counts. Stable, so the order is that of any other digits. Returns whether the result is in the
+// scratch.
 inline constexpr std::size_t cached_counts = 6 << 11;
 template <class Key>
 bool cached_lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t* value_scratch, std::size_t n,
-                     unsigned hi, unsigned digit_bits) {
-    if (n <= 32) {
-        const Key mask = hi >= sizeof(Key) * 8 ? ~Key(0) : (Key(1) << hi) - 1;
-        insertion_sort_pairs(keys, values, n, mask);
-        return false;
-    }
-    const unsigned passes = (hi + digit_bits - 1) / digit_bits;
+                     unsigned lo, unsigned hi, unsigned digit_bits) {
+    const unsigned passes = (hi - lo + digit_bits - 1) / digit_bits;
     const std::size_t buckets = std::size_t{1} << digit_bits;
     std::uint32_t counts[cached_counts];
     std::fill(counts, counts + passes * buckets, 0u);
     Key masks[sizeof(Key) * 8];  // the last digit may be narrower, and bits from hi on are not the key's
-    for (unsigned p = 0; p < passes; ++p) masks[p] = (Key(1) << std::min(digit_bits, hi - p * digit_bits)) - 1;
+    for (unsigned p = 0; p < passes; ++p) masks[p] = (Key(1) << std::min(digit_bits, hi - lo - p * digit_bits)) - 1;
     for (std::size_t i = 0; i < n; ++i) {
-        const Key k = keys[i];
+        const Key k = keys[i] >> lo;
         for (unsigned p = 0; p < passes; ++p) ++counts[p * buckets + ((k >> (p * digit_bits)) & masks[p])];
     }
     Key* src_k = keys;
@@ -160,7 +173,7 @@ bool cached_lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::ui
     Key* dst_k = key_scratch;
     std::uint32_t* dst_v = value_scratch;
     for (unsigned p = 0; p < passes; ++p) {
-        const unsigned shift = p * digit_bits;
+        const unsigned shift = lo + p * digit_bits;
         const Key m = masks[p];
         std::uint32_t* c = counts + p * buckets;
         std::uint32_t sum = 0;
@@ -172,12 +185,7 @@ bool cached_lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::ui
             sum += k;
         }
         if (!moves) continue;
-        for (std::size_t i = 0; i < n; ++i) {
-            const Key k = src_k[i];
-            const std::uint32_t at = c[(k >> shift) & m]++;
-            dst_k[at] = k;
-            dst_v[at] = src_v[i];
-        }
+        scatter_range(src_k, src_v, dst_k, dst_v, 0, n, shift, m, c);
         std::swap(src_k, dst_k);
         std::swap(src_v, dst_v);
     }
@@ -234,14 +242,6 @@ void radix_sort_pairs(std::span<Key> keys, std::span<std::uint32_t> values, std:
     constexpr std::size_t bucket_target = 4096;
     const unsigned top = key_bits <= digit ? 0 : std::min({digit, key_bits - 1, unsigned(std::bit_width(n / bucket_target))});
     if (config.split_threshold == 0 || n < config.split_threshold || top == 0) {
-        // One thread: in cache, with digits narrowed to the input (HLBVH sorts many small clusters).
-        if (const unsigned d = chunks == 1 ? detail::cached_digit_bits(n, key_bits, digit) : 0; d != 0) {
-            if (detail::cached_lsd_sort(k, v, ks, vs, n, key_bits, d)) {
-                std::copy(ks, ks + n, k);
-                std::copy(vs, vs + n, v);
-            }
-            return;
-        }
         detail::lsd_sort(k, v, ks, vs, n, 0, key_bits, digit, chunks, pool);
         return;
     }
@@ -266,10 +266,7 @@ void radix_sort_pairs(std::span<Key> keys, std::span<std::uint32_t> values, std:
     auto sort_bucket = [&](std::size_t d, std::size_t bucket_chunks, ThreadPool* on) {
         const std::size_t b = start[d], m = start[d + 1] - b;
         if (m == 0) return;
-        const unsigned cached = on == nullptr ? detail::cached_digit_bits(m, low, local_digit) : 0;
-        const bool in_input = cached != 0 ? detail::cached_lsd_sort(ks + b, vs + b, k + b, v + b, m, low, cached)
-                                          : detail::lsd_sort(ks + b, vs + b, k + b, v + b, m, 0, low, local_digit, bucket_chunks, on, false);
-        if (in_input) return;
+        if (detail::lsd_sort(ks + b, vs + b, k + b, v + b, m, 0, low, local_digit, bucket_chunks, on, false)) return;
         parallel_for(on, 0, m, 1 << 16, [&](std::size_t i, std::size_t e) {
             std::copy(ks + b + i, ks + b + e, k + b + i);
             std::copy(vs + b + i, vs + b + e, v + b + i);
