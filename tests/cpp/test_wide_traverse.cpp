@@ -227,6 +227,72 @@ TEST(WideTraverse, EveryLayoutAndIsaAgreesWithTheOracle) {
     }
 }
 
+// The node test against math/ray_box.hpp's, box by box (the scalar family: the SIMD families run the same body
+// on lanes with the same IEEE operations): a ray starting at tmin >= 0 takes its far distances with a widened
+// reciprocal, so it must accept every box ray_box.hpp accepts; other rays must get exactly its answers. Boxes
+// that make rounding matter: far from the origin, flat on an axis, grazed along a face or an edge, holding
+// the ray's origin on a plane, with +-0 direction components.
+TEST(WideTraverse, NodeBoxTestAcceptsEveryBoxTheSlabTestAccepts) {
+    using Lanes = detail::wide_scalar::Lanes<8>;
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<float> u(-1, 1);
+    std::uniform_int_distribution<int> pick(0, 7);
+    std::size_t accepted = 0, extra = 0, checked = 0;
+    for (int round = 0; round < 40000; ++round) {
+        const float scale = std::ldexp(1.0f, pick(rng) * 3 - 6);  // 2^-6 .. 2^15
+        const V offset = V{u(rng), u(rng), u(rng)} * (scale * float(pick(rng)));
+        WideNode<8> node;
+        Aabb<float> boxes[8];
+        for (std::size_t l = 0; l < 8; ++l) {
+            V a = offset + V{u(rng), u(rng), u(rng)} * scale, b = offset + V{u(rng), u(rng), u(rng)} * scale;
+            if (l % 3 == 0) b[l % 3] = a[l % 3];  // flat
+            boxes[l] = Aabb<float>{min(a, b), max(a, b)};
+            for (std::size_t ax = 0; ax < 3; ++ax) {
+                node.bounds[ax][l] = boxes[l].lo[ax];
+                node.bounds[ax + 3][l] = boxes[l].hi[ax];
+            }
+        }
+        // Aim at a point on a face (or an edge) of one box, from a point outside or on a plane of it.
+        const Aabb<float>& target = boxes[std::size_t(pick(rng))];
+        V aim;
+        for (std::size_t ax = 0; ax < 3; ++ax) aim[ax] = target.lo[ax] + (u(rng) * 0.5f + 0.5f) * (target.hi[ax] - target.lo[ax]);
+        aim[std::size_t(pick(rng)) % 3] = pick(rng) % 2 ? target.lo[std::size_t(round % 3)] : target.hi[std::size_t(round % 3)];
+        if (round % 5 == 0) aim[(std::size_t(round) + 1) % 3] = target.hi[(std::size_t(round) + 1) % 3];
+        V org = offset + V{u(rng), u(rng), u(rng)} * (scale * 4.0f);
+        if (round % 7 == 0) org[std::size_t(round) % 3] = target.lo[std::size_t(round) % 3];  // on a plane
+        V dir = aim - org;
+        if (round % 11 == 0) dir[std::size_t(round) % 3] = round % 2 ? -0.0f : 0.0f;
+        if (!(dot(dir, dir) > 0.0f)) continue;
+        Ray<float> ray{org, 0.0f, dir, inf};
+        switch (round % 4) {
+            case 1: ray.tmax = 1.0f; break;                    // ends at the aimed point
+            case 2: ray.tmin = -1.0f; ray.tmax = 2.0f; break;  // starts behind the origin
+            case 3: ray.tmin = 0.25f * u(rng) + 0.25f; break;
+            default: break;
+        }
+        const float box_tmax = detail::wide_scalar::widened_tmax(ray.tmax);
+        const detail::WideRay r(ray);
+        const detail::wide_scalar::SlabRay<Lanes> slab(r, ray.tmin);
+        Lanes::vf tn;
+        const unsigned mask = detail::wide_scalar::hit_children<Lanes>(node, r, slab, Lanes::set1(box_tmax), tn);
+        const RayBoxPrecomputed<float> rb(ray);
+        for (std::size_t l = 0; l < 8; ++l) {
+            const bool reference = intersect_box(rb, boxes[l], ray.tmin, box_tmax) != inf;
+            const bool got = (mask >> l) & 1u;
+            ++checked;
+            accepted += reference;
+            if (ray.tmin >= 0.0f) {
+                ASSERT_TRUE(got || !reference) << "round " << round << " lane " << l << ": a box the slab test accepts was rejected";
+                extra += got && !reference;
+            } else {
+                ASSERT_EQ(got, reference) << "round " << round << " lane " << l << ": a ray starting behind its origin";
+            }
+        }
+    }
+    EXPECT_GT(accepted, checked / 20);  // the rays do meet their boxes
+    EXPECT_LT(extra, checked / 1000);   // and the widening adds a rounding or two, not whole boxes
+}
+
 TEST(WideTraverse, EmptyMeshMissesEverything) {
     const Trees trees(std::vector<Triangle<float>>{});
     const Ray<float> r{{0, 0, 0}, 0, {1, 0, 0}, inf};

@@ -141,7 +141,7 @@ struct BlockRay {
 }  // namespace detail
 
 // The four lanes at once: float shear in SSE, edge functions and t in AVX double.
-BOXWOOD_TARGET_AVX2 inline unsigned intersect_block_avx2(const detail::BlockRay& r, const TriangleBlock& block,
+[[gnu::always_inline]] BOXWOOD_TARGET_AVX2 inline unsigned intersect_block_avx2(const detail::BlockRay& r, const TriangleBlock& block,
                                                          float tmin, float tmax, __m128& t_out, __m128& u_out,
                                                          __m128& v_out) {
     const __m128 ox = _mm_set1_ps(r.ox), oy = _mm_set1_ps(r.oy), oz = _mm_set1_ps(r.oz);

@@ -150,7 +150,7 @@ struct Lanes<4> {
     static unsigned valid(const WideNode<4>&) { return 0xFu; }
 };
 
-BOXWOOD_TARGET_AVX2 inline void leaf_test(const BlockRay& br, const WatertightRay<float>&, const TriangleBlock& b,
+[[gnu::always_inline]] BOXWOOD_TARGET_AVX2 inline void leaf_test(const BlockRay& br, const WatertightRay<float>&, const TriangleBlock& b,
                                           float tmin, float tmax, BlockHits& h) {
     __m128 t, u, v;
     h.mask = intersect_block_avx2(br, b, tmin, tmax, t, u, v);

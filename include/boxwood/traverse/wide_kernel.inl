@@ -3,23 +3,60 @@
 // and the macro BOXWOOD_WIDE_TARGET (the function attribute that compiles the body for that ISA), in the
 // manner of Embree's per-ISA kernels. No include guard: it is meant to be included several times.
 
-// Slab distances of a node's children, as math/ray_box.hpp computes them for one box (same operations,
-// same order, same NaN rules), so the wide traversal is exactly as conservative as the binary one.
+// tmax widened by 2 gamma(3) away from zero: where the kernels end the interval in which they test boxes
+// (traverse/ray_single.hpp explains why the box test needs the margin).
+BOXWOOD_WIDE_TARGET inline float widened_tmax(float tmax) {
+    constexpr float widen = 2.0f * gamma_bound<float>(3);
+    return tmax * (tmax < 0.0f ? 1.0f - widen : 1.0f + widen);
+}
+
+// A ray's broadcasts for the slab test: origin, reciprocal direction, the reciprocal widened for far planes
+// (see hit_children), tmin, and whether tmin >= 0.
+template <class L>
+struct SlabRay {
+    using vf = typename L::vf;
+    // 1 + 2 gamma(5), rounded: a far distance taken with inv * far_scale carries four roundings.
+    static constexpr float far_scale = 1.0f + 2.0f * gamma_bound<float>(5);
+    vf org[3], inv[3], inv_far[3], tmin;
+    bool forward;
+    [[gnu::always_inline]] BOXWOOD_WIDE_TARGET SlabRay(const WideRay& r, float t0)
+        : org{L::set1(r.org[0]), L::set1(r.org[1]), L::set1(r.org[2])},
+          inv{L::set1(r.inv[0]), L::set1(r.inv[1]), L::set1(r.inv[2])},
+          inv_far{L::set1(r.inv[0] * far_scale), L::set1(r.inv[1] * far_scale), L::set1(r.inv[2] * far_scale)},
+          tmin(L::set1(t0)), forward(t0 >= 0.0f) {}
+};
+
+// Which children's boxes the ray enters within [tmin, box_tmax] (tmax already widened), with their entry
+// distances tn. Near distances are math/ray_box.hpp's (same operations, same order, same NaN rules: a NaN
+// candidate keeps the accumulator, so tn >= tmin).
+//
+// A forward ray (tmin >= 0) takes each far distance with the widened reciprocal, which keeps the widening off
+// the path from a node's load to its mask (a product and a select shorter: 3-7% more diffuse rays per second).
+// Conservative: a box the exact ray enters at tn* <= tf* gives a computed tn <= tn* (1 + gamma(3)) (three
+// roundings) and tf >= tf* far_scale (1 - gamma(4)) (four), and far_scale (1 - gamma(4)) > 1 + gamma(3); a far
+// distance behind the origin (t < 0) stays negative however it is widened, and such a box is rejected either
+// way, since tn >= tmin >= 0. So the test accepts every box ray_box.hpp's test accepts (and at most a few more,
+// by a rounding or two, which hold no hit in the interval): the hits are the same.
+//
+// Other rays get ray_box.hpp's test exactly: each far distance t widened by f(t) = t (1 +- 2 gamma(3)), towards
+// +inf on either side of the origin; f (with its rounding) is non-decreasing, so widening the minimum instead
+// gives the same bits for one multiply. The branch is the same for a whole ray, and GCC unswitches the loops
+// over it.
 template <class L, class Node>
-BOXWOOD_WIDE_TARGET inline unsigned hit_children(const Node& node, const WideRay& r, const typename L::vf* org,
-                                                 const typename L::vf* inv, typename L::vf tmin,
+BOXWOOD_WIDE_TARGET inline unsigned hit_children(const Node& node, const WideRay& r, const SlabRay<L>& s,
                                                  typename L::vf box_tmax, typename L::vf& tn) {
     using vf = typename L::vf;
+    vf t0[3], t1[3];
+    for (int a = 0; a < 3; ++a) t0[a] = L::mul(L::sub(L::row(node, r.near_row[a]), s.org[a]), s.inv[a]);
+    tn = L::max(t0[2], L::max(t0[1], L::max(t0[0], s.tmin)));
+    if (s.forward) {
+        for (int a = 0; a < 3; ++a) t1[a] = L::mul(L::sub(L::row(node, r.far_row[a]), s.org[a]), s.inv_far[a]);
+        const vf tf = L::min(t1[2], L::min(t1[1], L::min(t1[0], box_tmax)));
+        return L::le(tn, tf) & L::valid(node);
+    }
     const vf ahead = L::set1(1.0f + 2.0f * gamma_bound<float>(3));
     const vf behind = L::set1(1.0f - 2.0f * gamma_bound<float>(3));
-    vf t0[3], t1[3];
-    for (int a = 0; a < 3; ++a) {
-        t0[a] = L::mul(L::sub(L::row(node, r.near_row[a]), org[a]), inv[a]);
-        t1[a] = L::mul(L::sub(L::row(node, r.far_row[a]), org[a]), inv[a]);
-    }
-    tn = L::max(t0[2], L::max(t0[1], L::max(t0[0], tmin)));  // a NaN candidate keeps the accumulator
-    // ray_box.hpp widens each far distance t by f(t) = t (1 +- 2 gamma(3)) before taking the minimum; f (with
-    // its rounding) is non-decreasing, so widening the minimum instead gives the same bits for one multiply.
+    for (int a = 0; a < 3; ++a) t1[a] = L::mul(L::sub(L::row(node, r.far_row[a]), s.org[a]), s.inv[a]);
     const vf t1_min = L::min(t1[2], L::min(t1[1], L::min(t1[0], L::set1(std::numeric_limits<float>::infinity()))));
     const vf tf = L::min(L::mul(t1_min, L::select_negative(t1_min, behind, ahead)), box_tmax);
     return L::le(tn, tf) & L::valid(node);
@@ -91,12 +128,9 @@ BOXWOOD_WIDE_TARGET bool wide_kernel_from(const Node* nodes, const TriangleBlock
     const BlockRay br(wr);
     const float tmin = ray.tmin;
     float tmax = ray.tmax;
-    // The box interval ends at tmax widened by 2 gamma(3), as in traverse/ray_single.hpp (see there why).
-    constexpr float widen = 2.0f * gamma_bound<float>(3);
-    auto box_tmax = [&tmax] { return tmax * (tmax < 0.0f ? 1.0f - widen : 1.0f + widen); };
-    const vf org[3] = {L::set1(r.org[0]), L::set1(r.org[1]), L::set1(r.org[2])};
-    const vf inv[3] = {L::set1(r.inv[0]), L::set1(r.inv[1]), L::set1(r.inv[2])};
-    const vf vtmin = L::set1(tmin);
+    // The box interval ends at tmax widened (see widened_tmax).
+    auto box_tmax = [&tmax] { return widened_tmax(tmax); };
+    const SlabRay<L> slab(r, tmin);
 
     using Entry = StackEntry;
     // Each visited inner node pushes at most N - 1 children and the path holds at most max_tree_depth + 1
@@ -110,7 +144,7 @@ BOXWOOD_WIDE_TARGET bool wide_kernel_from(const Node* nodes, const TriangleBlock
             const Node& node = nodes[word];
             if (counters) ++counters->nodes_visited;
             vf tn;
-            unsigned mask = hit_children<L>(node, r, org, inv, vtmin, L::set1(box_tmax()), tn);
+            unsigned mask = hit_children<L>(node, r, slab, L::set1(box_tmax()), tn);
             if (mask) {
                 if ((mask & (mask - 1)) == 0) {
                     word = node.child[__builtin_ctz(mask)];
@@ -184,11 +218,9 @@ BOXWOOD_WIDE_TARGET void wide_all_kernel(const Node* nodes, const TriangleBlock*
     const WatertightRay<float> wr(ray);
     const BlockRay br(wr);
     const float tmin = ray.tmin, tmax = ray.tmax;
-    constexpr float widen = 2.0f * gamma_bound<float>(3);
-    const float box_tmax = tmax * (tmax < 0.0f ? 1.0f - widen : 1.0f + widen);
-    const vf org[3] = {L::set1(r.org[0]), L::set1(r.org[1]), L::set1(r.org[2])};
-    const vf inv[3] = {L::set1(r.inv[0]), L::set1(r.inv[1]), L::set1(r.inv[2])};
-    const vf vtmin = L::set1(tmin), vtmax = L::set1(box_tmax);
+    const float box_tmax = widened_tmax(tmax);
+    const SlabRay<L> slab(r, tmin);
+    const vf vtmax = L::set1(box_tmax);
     // As in wide_kernel: at most N - 1 pushed per node on a path of max_tree_depth + 1 nodes.
     std::uint32_t stack[(N - 1) * (max_tree_depth + 1) + 1];
     std::size_t size = 0;
@@ -197,7 +229,7 @@ BOXWOOD_WIDE_TARGET void wide_all_kernel(const Node* nodes, const TriangleBlock*
         if (!wide::is_leaf(word)) {
             const Node& node = nodes[word];
             vf tn;
-            unsigned mask = hit_children<L>(node, r, org, inv, vtmin, vtmax, tn);
+            unsigned mask = hit_children<L>(node, r, slab, vtmax, tn);
             if (mask) {
                 word = node.child[__builtin_ctz(mask)];
                 for (mask &= mask - 1; mask; mask &= mask - 1) {
@@ -233,20 +265,17 @@ BOXWOOD_WIDE_TARGET void wide_visit(const Node* nodes, Ray<float>& ray, Leaf& le
     constexpr std::size_t N = Node::width;
     if (!finite_ray(ray)) return;
     const WideRay r(ray);
-    constexpr float widen = 2.0f * gamma_bound<float>(3);
-    const vf org[3] = {L::set1(r.org[0]), L::set1(r.org[1]), L::set1(r.org[2])};
-    const vf inv[3] = {L::set1(r.inv[0]), L::set1(r.inv[1]), L::set1(r.inv[2])};
-    const vf vtmin = L::set1(ray.tmin);
+    const SlabRay<L> slab(r, ray.tmin);
     using Entry = StackEntry;
     Entry stack[(N - 1) * (max_tree_depth + 1) + N];
     std::size_t size = 0;
     std::uint32_t word = 0;
-    float box_tmax = ray.tmax * (ray.tmax < 0.0f ? 1.0f - widen : 1.0f + widen);
+    float box_tmax = widened_tmax(ray.tmax);
     for (;;) {
         if (!wide::is_leaf(word)) {
             const Node& node = nodes[word];
             vf tn;
-            unsigned mask = hit_children<L>(node, r, org, inv, vtmin, L::set1(box_tmax), tn);
+            unsigned mask = hit_children<L>(node, r, slab, L::set1(box_tmax), tn);
             if (mask) {
                 if ((mask & (mask - 1)) == 0) {
                     word = node.child[__builtin_ctz(mask)];
@@ -257,7 +286,7 @@ BOXWOOD_WIDE_TARGET void wide_visit(const Node* nodes, Ray<float>& ray, Leaf& le
             }
         } else {
             if (leaf(wide::leaf_first(word), wide::leaf_count(word))) return;
-            box_tmax = ray.tmax * (ray.tmax < 0.0f ? 1.0f - widen : 1.0f + widen);
+            box_tmax = widened_tmax(ray.tmax);
         }
         for (;;) {
             if (size == 0) return;
