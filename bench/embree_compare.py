@@ -234,12 +234,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="write every report to this file")
     parser.add_argument("--python", action="store_true",
                         help="also trace the same rays through the Python API (the call overhead table)")
+    parser.add_argument("--save-inputs", type=Path, metavar="DIR",
+                        help="only write each mesh's embree_bench input (DIR/NAME.bin: the mesh, camera and diffuse "
+                             "rays) and stop; `embree_bench DIR/NAME.bin --ratio diffuse:closest` then A/Bs builds")
     args = parser.parse_args(argv)
 
     if args.meshes:
         meshes = [m for m in args.meshes.split(",") if m]
     else:
         meshes = [name for name, tris in manifest() if args.all or tris >= MIN_TRIANGLES]
+    if args.save_inputs:
+        args.save_inputs.mkdir(parents=True, exist_ok=True)
+        for spec in meshes:
+            name, vertices, faces = load_mesh(spec)
+            path = args.save_inputs / f"{name}.bin"
+            write_input(path, vertices, faces, make_workloads(vertices, faces, args.width, args.height))
+            print(f"embree_compare: wrote {path}", file=sys.stderr)
+        return 0
     program = build_bench(args.build_dir)
     reports, status = [], 0
     for spec in meshes:

@@ -1,6 +1,11 @@
 // embree_bench: boxwood next to Embree 3 on exactly the same mesh and rays (docs/embree.md).
 //
 //   embree_bench INPUT [--name NAME] [--repeats N] [--threads N] [--no-builders]
+//   embree_bench INPUT --ratio WORKLOAD:closest|any [--repeats N]
+//
+// --ratio: only boxwood's per-ray kernel and rtcIntersect1/rtcOccluded1 on one workload, one thread, the two
+// alternated; prints the median boxwood Mrays/s and the median of the per-repeat ratios boxwood / Embree (the
+// figure an A/B of two boxwood builds compares, one process per build, on this noisy machine).
 //
 // INPUT is written by bench/embree_compare.py (little-endian, packed):
 //   char magic[8] = "BWEMBR1\0"; uint64 vertex_count, face_count, workload_count;
@@ -549,6 +554,7 @@ struct Options {
     std::size_t repeats = 5;
     std::size_t threads = 0;  // "all": 0 = hardware threads
     bool builders = true;
+    std::string ratio;  // WORKLOAD:closest|any, or empty
 };
 
 Options parse(int argc, char** argv) {
@@ -563,6 +569,7 @@ Options parse(int argc, char** argv) {
         else if (a == "--repeats") o.repeats = std::stoul(value(i));
         else if (a == "--threads") o.threads = std::stoul(value(i));
         else if (a == "--no-builders") o.builders = false;
+        else if (a == "--ratio") o.ratio = value(i);
         else if (!a.empty() && a[0] == '-') throw std::invalid_argument("unknown option " + a);
         else o.input = a;
     }
@@ -588,8 +595,44 @@ bool same_results(const Results& a, const Results& b, Query q) {
                                : a.occluded == b.occluded;
 }
 
+// --ratio (see the header).
+int run_ratio(const Options& opt, const Input& in) {
+    const std::size_t colon = opt.ratio.find(':');
+    const std::string name = opt.ratio.substr(0, colon), what = colon == std::string::npos ? "" : opt.ratio.substr(colon + 1);
+    if (what != "closest" && what != "any") throw std::invalid_argument("--ratio needs WORKLOAD:closest or WORKLOAD:any");
+    const Query query = what == "closest" ? Query::closest : Query::any;
+    const Workload* wl = nullptr;
+    for (const Workload& w : in.workloads)
+        if (w.name == name) wl = &w;
+    if (!wl) throw std::invalid_argument("no workload " + name + " in " + opt.input);
+    const std::span<const Ray<float>> rays(wl->rays);
+    const BoxwoodScene scene = build_boxwood(in, nullptr);
+    EmbreeDevice device(1);
+    const EmbreeScene embree(device.get(), in, RTC_BUILD_QUALITY_MEDIUM);
+    Results a(rays.size()), b(rays.size());
+    const Trace bw = [&](Query q, auto r, std::size_t i, std::size_t e, Results& o) { trace_boxwood(scene, q, r, i, e, o); };
+    const Trace em = [&](Query q, auto r, std::size_t i, std::size_t e, Results& o) { trace_embree1(embree.get(), q, r, i, e, o); };
+    pass_seconds(1, bw, query, rays, a);
+    pass_seconds(1, em, query, rays, b);
+    if (!compare(a, b, query == Query::any).passed) {
+        log(name + ": boxwood and Embree disagree; nothing timed");
+        return 1;
+    }
+    std::vector<double> rate, ratio;
+    for (std::size_t r = 0; r < opt.repeats; ++r) {
+        const double x = double(rays.size()) / pass_seconds(1, bw, query, rays, a) / 1e6;
+        const double y = double(rays.size()) / pass_seconds(1, em, query, rays, b) / 1e6;
+        rate.push_back(x);
+        ratio.push_back(x / y);
+    }
+    std::printf("%s %s %s boxwood %.3f Mrays/s ratio %.3f\n", opt.name.c_str(), name.c_str(), what.c_str(), median(rate),
+                median(ratio));
+    return 0;
+}
+
 int run(const Options& opt) {
     const Input in = read_input(opt.input);
+    if (!opt.ratio.empty()) return run_ratio(opt, in);
     const std::size_t all = opt.threads;
     const std::vector<std::pair<std::string, std::size_t>> settings{{"1", 1}, {"all", all}};
     log(opt.name + ": " + std::to_string(in.face_count()) + " triangles, " + std::to_string(in.workloads.size()) +
