@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "boxwood/input.hpp"
+#include "boxwood/primitive/triangle_block.hpp"
 #include "oracle.hpp"
 #include "scenes.hpp"
 
@@ -115,6 +116,33 @@ TYPED_TEST(TriangleTest, RayFrameTakesTheLargestAxisAndKeepsTheWinding) {
         }
     EXPECT_EQ(checked, 12u * 8u);
 }
+
+#if BOXWOOD_X86
+// The block kernels' frame made straight from a ray equals the one made through WatertightRay, field by field
+// and bit for bit: every tie and sign pattern (+-0 included), and random directions, origins on every axis.
+TEST(TriangleBlockRay, FromTheRayEqualsFromTheFrame) {
+    const float mags[][3] = {{3, 2, 1}, {1, 3, 2}, {1, 2, 3}, {2, 2, 1}, {2, 1, 2}, {1, 2, 2}, {2, 2, 2}, {0, 0, 1},
+                             {0, 1, 0}, {1, 0, 0}, {0, 0, 0}, {1e-30f, 2e-30f, 0}, {1e30f, 1e-30f, 1e30f}};
+    std::vector<Vec3<float>> dirs;
+    for (const auto& m : mags)
+        for (int signs = 0; signs < 8; ++signs)
+            dirs.push_back({signs & 1 ? -m[0] : m[0], signs & 2 ? -m[1] : m[1], signs & 4 ? -m[2] : m[2]});
+    std::mt19937 rng(3);
+    std::normal_distribution<float> g;
+    for (int i = 0; i < 2000; ++i) dirs.push_back({g(rng), g(rng), g(rng)});
+    auto same = [](float a, float b) { return std::memcmp(&a, &b, sizeof a) == 0 || (std::isnan(a) && std::isnan(b)); };
+    for (const Vec3<float>& d : dirs) {
+        const Ray<float> ray{{1.5f, -2.25f, 3.125f}, 0, d, 1};
+        const detail::BlockRay a{WatertightRay<float>(ray)}, b{ray};
+        const std::string what = std::to_string(d.x) + " " + std::to_string(d.y) + " " + std::to_string(d.z);
+        EXPECT_EQ(a.kx, b.kx) << what;
+        EXPECT_EQ(a.ky, b.ky) << what;
+        EXPECT_EQ(a.kz, b.kz) << what;
+        EXPECT_TRUE(same(a.ox, b.ox) && same(a.oy, b.oy) && same(a.oz, b.oz)) << what;
+        EXPECT_TRUE(same(a.sx, b.sx) && same(a.sy, b.sy) && same(a.sz, b.sz)) << what;
+    }
+}
+#endif
 
 TYPED_TEST(TriangleTest, AgreesWithDoubleMollerTrumboreOnRandomRays) {
     agree_with_moller_trumbore<TypeParam>(std::is_same_v<TypeParam, float> ? 1e-6 : 1e-14, 42);

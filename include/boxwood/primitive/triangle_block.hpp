@@ -16,6 +16,7 @@
 //
 // Padding lanes (a leaf whose size is not a multiple of four) hold copies of a point, (p, p, p), whose edge
 // functions are all exactly zero, so det == 0 and the lane never hits; their prim is invalid_id.
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <span>
@@ -137,6 +138,25 @@ struct BlockRay {
     explicit BlockRay(const WatertightRay<float>& r)
         : kx(r.kx), ky(r.ky), kz(r.kz), ox(r.org[std::size_t(r.kx)]), oy(r.org[std::size_t(r.ky)]),
           oz(r.org[std::size_t(r.kz)]), sx(r.sx), sy(r.sy), sz(r.sz) {}
+    // BlockRay(WatertightRay<float>(ray)), the same values, straight from the ray: the axes chosen by the same
+    // comparisons, then the components read by index from local copies. WatertightRay's integer selects (about
+    // 90 instructions, branch-free for the scalar kernels) are most of a diffuse ray's set-up, and the single-ray
+    // kernels need none of them: their first use of the frame is at a leaf, many nodes after the set-up.
+    [[gnu::always_inline]] explicit BlockRay(const Ray<float>& ray) {
+        const float d[3] = {ray.dir.x, ray.dir.y, ray.dir.z}, o[3] = {ray.org.x, ray.org.y, ray.org.z};
+        const float ax = std::fabs(d[0]), ay = std::fabs(d[1]), az = std::fabs(d[2]);
+        const int xy = ax >= ay, xz = ax >= az, yz = ay >= az;
+        kz = 2 - 2 * (xy & xz) - ((1 - xy) & yz);  // the largest axis, ties to x, then y
+        const float dz = d[kz];
+        const int kx0 = (0x09 >> (2 * kz)) & 3, ky0 = (0x12 >> (2 * kz)) & 3;  // (kz + 1) % 3, (kz + 2) % 3
+        const int swap = (kx0 ^ ky0) & -int(dz < 0.0f);                     // keeps the winding
+        kx = kx0 ^ swap;
+        ky = ky0 ^ swap;
+        ox = o[kx], oy = o[ky], oz = o[kz];
+        sx = d[kx] / dz;
+        sy = d[ky] / dz;
+        sz = 1.0f / dz;
+    }
 };
 }  // namespace detail
 

@@ -86,13 +86,13 @@ struct Lanes {
     static unsigned valid(const WideNode<N>&) { return (1u << N) - 1; }
     static unsigned valid(const CompressedWideNode& n) { return n.valid; }
 };
-struct BlockRayScalar {
-    explicit BlockRayScalar(const WatertightRay<float>&) {}
+// What the leaf test needs of a ray (each family its own: here the scalar test's frame).
+struct LeafRay {
+    WatertightRay<float> wr;
+    explicit LeafRay(const Ray<float>& ray) : wr(ray) {}
 };
-using BlockRay = BlockRayScalar;
-inline void leaf_test(const BlockRay&, const WatertightRay<float>& wr, const TriangleBlock& b, float tmin, float tmax,
-                      BlockHits& h) {
-    h = intersect_block_scalar(wr, b, tmin, tmax);
+inline void leaf_test(const LeafRay& r, const TriangleBlock& b, float tmin, float tmax, BlockHits& h) {
+    h = intersect_block_scalar(r.wr, b, tmin, tmax);
 }
 #include "boxwood/traverse/wide_kernel.inl"
 #undef BOXWOOD_WIDE_TARGET
@@ -150,7 +150,8 @@ struct Lanes<4> {
     static unsigned valid(const WideNode<4>&) { return 0xFu; }
 };
 
-[[gnu::always_inline]] BOXWOOD_TARGET_AVX2 inline void leaf_test(const BlockRay& br, const WatertightRay<float>&, const TriangleBlock& b,
+using LeafRay = BlockRay;
+[[gnu::always_inline]] BOXWOOD_TARGET_AVX2 inline void leaf_test(const BlockRay& br, const TriangleBlock& b,
                                           float tmin, float tmax, BlockHits& h) {
     __m128 t, u, v;
     h.mask = intersect_block_avx2(br, b, tmin, tmax, t, u, v);
@@ -181,6 +182,7 @@ template <>
 struct Lanes<4> : wide_avx2::Lanes<4> {
     BOXWOOD_TARGET_AVX512 static unsigned le(vf a, vf b) { return unsigned(_mm_cmp_ps_mask(a, b, _CMP_LE_OQ)); }
 };
+using wide_avx2::LeafRay;
 using wide_avx2::leaf_test;
 #include "boxwood/traverse/wide_kernel.inl"
 #undef BOXWOOD_WIDE_TARGET

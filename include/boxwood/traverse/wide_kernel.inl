@@ -1,5 +1,5 @@
 // The wide traversal kernel, one body for every instruction set: traverse/wide.hpp includes this file
-// once per ISA, inside a namespace that defines `Lanes<N>` (the N-lane vector vocabulary), `leaf_test`
+// once per ISA, inside a namespace that defines `Lanes<N>` (the N-lane vector vocabulary), `LeafRay` and `leaf_test`
 // and the macro BOXWOOD_WIDE_TARGET (the function attribute that compiles the body for that ISA), in the
 // manner of Embree's per-ISA kernels. No include guard: it is meant to be included several times.
 
@@ -124,8 +124,7 @@ BOXWOOD_WIDE_TARGET bool wide_kernel_from(const Node* nodes, const TriangleBlock
     constexpr std::size_t N = Node::width;
     if (!finite_ray(ray)) return false;
     const WideRay r(ray);
-    const WatertightRay<float> wr(ray);
-    const BlockRay br(wr);
+    const LeafRay lr(ray);
     const float tmin = ray.tmin;
     float tmax = ray.tmax;
     // The box interval ends at tmax widened (see widened_tmax).
@@ -171,7 +170,7 @@ BOXWOOD_WIDE_TARGET bool wide_kernel_from(const Node* nodes, const TriangleBlock
             for (std::uint32_t b = first; b < end; ++b) {
                 if (counters) counters->prims_tested += blocks[b].count();
                 BlockHits h;
-                leaf_test(br, wr, blocks[b], tmin, tmax, h);
+                leaf_test(lr, blocks[b], tmin, tmax, h);
                 if (!h.mask) continue;
                 if constexpr (AnyHit) {
                     return true;
@@ -215,8 +214,7 @@ BOXWOOD_WIDE_TARGET void wide_all_kernel(const Node* nodes, const TriangleBlock*
     constexpr std::size_t N = Node::width;
     if (!finite_ray(ray)) return;
     const WideRay r(ray);
-    const WatertightRay<float> wr(ray);
-    const BlockRay br(wr);
+    const LeafRay lr(ray);
     const float tmin = ray.tmin, tmax = ray.tmax;
     const float box_tmax = widened_tmax(tmax);
     const SlabRay<L> slab(r, tmin);
@@ -243,7 +241,7 @@ BOXWOOD_WIDE_TARGET void wide_all_kernel(const Node* nodes, const TriangleBlock*
             const std::uint32_t first = wide::leaf_first(word), end = first + wide::leaf_count(word);
             for (std::uint32_t b = first; b < end; ++b) {
                 BlockHits h;
-                leaf_test(br, wr, blocks[b], tmin, tmax, h);
+                leaf_test(lr, blocks[b], tmin, tmax, h);
                 for (unsigned m = h.mask; m; m &= m - 1) {
                     const unsigned l = unsigned(__builtin_ctz(m));
                     hits.push_back(Hit<float>{h.t[l], blocks[b].prim[l], h.u[l], h.v[l]});
