@@ -64,6 +64,10 @@ struct Lanes {
         return r;
     }
     static vf set1(float x) { return map([&](std::size_t) { return x; }); }
+    static bool finite_ray(const Ray<float>& ray) {
+        return std::isfinite(ray.org.x) && std::isfinite(ray.org.y) && std::isfinite(ray.org.z) &&
+               std::isfinite(ray.dir.x) && std::isfinite(ray.dir.y) && std::isfinite(ray.dir.z);
+    }
     static vf sub(vf a, vf b) { return map([&](std::size_t l) { return a.v[l] - b.v[l]; }); }
     static vf mul(vf a, vf b) { return map([&](std::size_t l) { return a.v[l] * b.v[l]; }); }
     static vf max(vf a, vf b) { return map([&](std::size_t l) { return a.v[l] > b.v[l] ? a.v[l] : b.v[l]; }); }
@@ -106,9 +110,21 @@ namespace wide_avx2 {
 template <std::size_t N>
 struct Lanes;
 
+// Whether a ray's origin and direction are finite: the ray's eight floats (org, tmin, dir, tmax) in one load,
+// |x| < inf on lanes 0-2 and 4-6 (NaN fails it too). Six scalar compares and branches were 25 instructions of
+// a ray's set-up.
+BOXWOOD_TARGET_AVX2 inline bool finite_ray_avx2(const Ray<float>& ray) {
+    static_assert(sizeof(Ray<float>) == 8 * sizeof(float));
+    const __m256 v = _mm256_loadu_ps(reinterpret_cast<const float*>(&ray));
+    const __m256 a = _mm256_andnot_ps(_mm256_set1_ps(-0.0f), v);
+    const unsigned m = unsigned(_mm256_movemask_ps(_mm256_cmp_ps(a, _mm256_set1_ps(std::numeric_limits<float>::infinity()), _CMP_LT_OQ)));
+    return (m & 0x77u) == 0x77u;
+}
+
 template <>
 struct Lanes<8> {
     using vf = __m256;
+    BOXWOOD_TARGET_AVX2 static bool finite_ray(const Ray<float>& ray) { return finite_ray_avx2(ray); }
     BOXWOOD_TARGET_AVX2 static vf set1(float x) { return _mm256_set1_ps(x); }
     BOXWOOD_TARGET_AVX2 static vf sub(vf a, vf b) { return _mm256_sub_ps(a, b); }
     BOXWOOD_TARGET_AVX2 static vf mul(vf a, vf b) { return _mm256_mul_ps(a, b); }
@@ -136,6 +152,7 @@ struct Lanes<8> {
 template <>
 struct Lanes<4> {
     using vf = __m128;
+    BOXWOOD_TARGET_AVX2 static bool finite_ray(const Ray<float>& ray) { return finite_ray_avx2(ray); }
     BOXWOOD_TARGET_AVX2 static vf set1(float x) { return _mm_set1_ps(x); }
     BOXWOOD_TARGET_AVX2 static vf sub(vf a, vf b) { return _mm_sub_ps(a, b); }
     BOXWOOD_TARGET_AVX2 static vf mul(vf a, vf b) { return _mm_mul_ps(a, b); }

@@ -80,9 +80,9 @@ BOXWOOD_WIDE_TARGET inline void prefetch_child(const Node* nodes, const Triangle
 // Whether the ray's origin and direction are finite. Every wide walk turns other rays away (they hit nothing,
 // as the binary path's slab test never accepts one): their NaN slab distances would let them into empty
 // lanes, whose infinite boxes are otherwise what keeps traversal out of them.
+template <class L>
 BOXWOOD_WIDE_TARGET inline bool finite_ray(const Ray<float>& ray) {
-    return std::isfinite(ray.org.x) && std::isfinite(ray.org.y) && std::isfinite(ray.org.z) &&
-           std::isfinite(ray.dir.x) && std::isfinite(ray.dir.y) && std::isfinite(ray.dir.z);
+    return L::finite_ray(ray);
 }
 
 // A traversal stack entry: a child word and the distance at which the ray enters its box.
@@ -122,7 +122,7 @@ BOXWOOD_WIDE_TARGET bool wide_kernel_from(const Node* nodes, const TriangleBlock
                                           Hit<float>& hit, TraversalCounters* counters, std::uint32_t root) {
     using vf = typename L::vf;
     constexpr std::size_t N = Node::width;
-    if (!finite_ray(ray)) return false;
+    if (!finite_ray<L>(ray)) return false;
     const WideRay r(ray);
     const LeafRay lr(ray);
     const float tmin = ray.tmin;
@@ -212,7 +212,7 @@ BOXWOOD_WIDE_TARGET void wide_all_kernel(const Node* nodes, const TriangleBlock*
                                          std::vector<Hit<float>>& hits) {
     using vf = typename L::vf;
     constexpr std::size_t N = Node::width;
-    if (!finite_ray(ray)) return;
+    if (!finite_ray<L>(ray)) return;
     const WideRay r(ray);
     const LeafRay lr(ray);
     const float tmin = ray.tmin, tmax = ray.tmax;
@@ -261,7 +261,7 @@ template <class L, class Node, class Leaf>
 BOXWOOD_WIDE_TARGET void wide_visit(const Node* nodes, Ray<float>& ray, Leaf& leaf) {
     using vf = typename L::vf;
     constexpr std::size_t N = Node::width;
-    if (!finite_ray(ray)) return;
+    if (!finite_ray<L>(ray)) return;
     const WideRay r(ray);
     const SlabRay<L> slab(r, ray.tmin);
     using Entry = StackEntry;
