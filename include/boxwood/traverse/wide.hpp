@@ -33,7 +33,9 @@ namespace detail {
 // What the slab test needs of a ray, with the near and far plane rows of its octant.
 struct WideRay {
     float org[3], inv[3];
-    int near_row[3], far_row[3];
+    // Unsigned, so that a row index moved from a vector register into an address needs no sign extension (six
+    // instructions a node).
+    std::uint32_t near_row[3], far_row[3];
     // RayBoxPrecomputed's values (the same divisions, the octant from the reciprocal's sign), written field by
     // field: built through a RayBoxPrecomputed, GCC stored its octant array with narrow stores and read it
     // back with one wide load, which waits for them (store-to-load forwarding fails): 5% of a camera ray.
@@ -42,9 +44,9 @@ struct WideRay {
         org[0] = ray.org.x, org[1] = ray.org.y, org[2] = ray.org.z;
         for (int a = 0; a < 3; ++a) {
             inv[a] = 1.0f / d[a];
-            const int back = std::signbit(inv[a]) ? 3 : 0;
-            near_row[a] = a + back;
-            far_row[a] = a + 3 - back;
+            const std::uint32_t back = std::signbit(inv[a]) ? 3 : 0;
+            near_row[a] = std::uint32_t(a) + back;
+            far_row[a] = std::uint32_t(a) + 3 - back;
         }
     }
 };
@@ -83,8 +85,8 @@ struct Lanes {
     static void store(float* p, vf a) {
         for (std::size_t l = 0; l < N; ++l) p[l] = a.v[l];
     }
-    static vf row(const WideNode<N>& n, int r) { return map([&](std::size_t l) { return n.bounds[r][l]; }); }
-    static vf row(const CompressedWideNode& n, int r) {
+    static vf row(const WideNode<N>& n, std::uint32_t r) { return map([&](std::size_t l) { return n.bounds[r][l]; }); }
+    static vf row(const CompressedWideNode& n, std::uint32_t r) {
         return map([&](std::size_t l) { return n.decode(std::size_t(r), l); });
     }
     static unsigned valid(const WideNode<N>&) { return (1u << N) - 1; }
@@ -137,10 +139,10 @@ struct Lanes<8> {
         return unsigned(_mm256_movemask_ps(_mm256_cmp_ps(a, b, _CMP_LE_OQ)));
     }
     BOXWOOD_TARGET_AVX2 static void store(float* p, vf a) { _mm256_store_ps(p, a); }
-    BOXWOOD_TARGET_AVX2 static vf row(const WideNode<8>& n, int r) { return _mm256_load_ps(n.bounds[r]); }
+    BOXWOOD_TARGET_AVX2 static vf row(const WideNode<8>& n, std::uint32_t r) { return _mm256_load_ps(n.bounds[r]); }
     // origin + q * 2^e: the product is exact, so this rounds once like CompressedWideNode::decode.
-    BOXWOOD_TARGET_AVX2 static vf row(const CompressedWideNode& n, int r) {
-        const int a = r % 3;
+    BOXWOOD_TARGET_AVX2 static vf row(const CompressedWideNode& n, std::uint32_t r) {
+        const std::uint32_t a = r % 3;
         const __m256 q = _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(n.q[r]))));
         const __m256 s = _mm256_castsi256_ps(_mm256_set1_epi32((n.exponent[a] + 127) << 23));
         return _mm256_fmadd_ps(q, s, _mm256_set1_ps(n.origin[a]));
@@ -163,7 +165,7 @@ struct Lanes<4> {
     }
     BOXWOOD_TARGET_AVX2 static unsigned le(vf a, vf b) { return unsigned(_mm_movemask_ps(_mm_cmp_ps(a, b, _CMP_LE_OQ))); }
     BOXWOOD_TARGET_AVX2 static void store(float* p, vf a) { _mm_store_ps(p, a); }
-    BOXWOOD_TARGET_AVX2 static vf row(const WideNode<4>& n, int r) { return _mm_load_ps(n.bounds[r]); }
+    BOXWOOD_TARGET_AVX2 static vf row(const WideNode<4>& n, std::uint32_t r) { return _mm_load_ps(n.bounds[r]); }
     static unsigned valid(const WideNode<4>&) { return 0xFu; }
 };
 
