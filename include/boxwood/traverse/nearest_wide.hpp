@@ -61,6 +61,21 @@ inline std::uint32_t push_children(const WideNode<8>& node, unsigned mask, const
     return node.child[best];
 }
 
+// Whether a triangle whose exact squared distance is estimated at `estimate` (within `slack`, see
+// block_estimates) may lie within radius2: the exact test's distance (in double, before it is rounded to float)
+// is at least the estimate less its slack, and a float within the radius rounds from below r2 (1 + 2^-23).
+inline bool may_beat_one(double estimate, double slack, float radius2) {
+    const double r2 = double(radius2) * (1.0 + 0x1p-23);
+    return estimate <= r2 || estimate <= r2 + slack * (2.0 * std::sqrt(r2) + slack);
+}
+
+// Lanes of a block holding a triangle (not padding).
+inline unsigned block_lanes(const TriangleBlock& b) {
+    unsigned m = 0;
+    for (unsigned l = 0; l < 4; ++l) m |= unsigned(b.prim[l] != invalid_id) << l;
+    return m;
+}
+
 // Lanes of a node holding a child.
 inline unsigned valid_children(const WideNode<8>& node) {
     unsigned m = 0;
@@ -104,7 +119,18 @@ inline unsigned child_distances(const WideNode<8>& node, const Point& q, float* 
     }
     return m & valid_children(node);
 }
-inline void block_distances(const TriangleBlock& b, const Point& q, float* d4) { block_box_distances_scalar(b, q.p, d4); }
+inline unsigned block_candidates(const TriangleBlock& b, const Point& q, float limit) {
+    float d4[4];
+    block_box_distances_scalar(b, q.p, d4);
+    unsigned m = 0;
+    for (unsigned l = 0; l < 4; ++l) m |= unsigned(d4[l] <= limit) << l;
+    return m & block_lanes(b);
+}
+inline unsigned may_beat(const double* estimate, const double* slack, float radius2) {
+    unsigned m = 0;
+    for (unsigned l = 0; l < 4; ++l) m |= unsigned(may_beat_one(estimate[l], slack[l], radius2)) << l;
+    return m;
+}
 // No estimate of the exact distance here: every lane within the box bound gets the exact test.
 inline void block_estimates(const TriangleBlock&, const Point&, double* d2, double* slack) {
     for (int l = 0; l < 4; ++l) d2[l] = slack[l] = 0.0;
@@ -151,10 +177,21 @@ BOXWOOD_TARGET_AVX2 inline __m128 block_axis_distance(const TriangleBlock& b, in
     const __m128 lo = _mm_min_ps(v0, _mm_min_ps(v1, v2)), hi = _mm_max_ps(v0, _mm_max_ps(v1, v2));
     return _mm_max_ps(_mm_max_ps(_mm_sub_ps(lo, p), _mm_sub_ps(p, hi)), _mm_setzero_ps());
 }
-BOXWOOD_TARGET_AVX2 inline void block_distances(const TriangleBlock& b, const Point& q, float* d4) {
+// The scalar forms' masks, four lanes at once (the same operations on each lane, so the same bits): a scalar loop
+// over the lanes, with a square root per lane, was a tenth of a query.
+BOXWOOD_TARGET_AVX2 inline unsigned block_candidates(const TriangleBlock& b, const Point& q, float limit) {
     const __m128 dx = block_axis_distance(b, 0, q.x4), dy = block_axis_distance(b, 1, q.y4),
                  dz = block_axis_distance(b, 2, q.z4);
-    _mm_store_ps(d4, _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)), _mm_mul_ps(dz, dz)));
+    const __m128 d4 = _mm_add_ps(_mm_add_ps(_mm_mul_ps(dx, dx), _mm_mul_ps(dy, dy)), _mm_mul_ps(dz, dz));
+    const __m128i padding = _mm_cmpeq_epi32(_mm_load_si128(reinterpret_cast<const __m128i*>(b.prim)), _mm_set1_epi32(int(invalid_id)));
+    return unsigned(_mm_movemask_ps(_mm_cmp_ps(d4, _mm_set1_ps(limit), _CMP_LE_OQ))) &
+           ~unsigned(_mm_movemask_ps(_mm_castsi128_ps(padding)));
+}
+BOXWOOD_TARGET_AVX2 inline unsigned may_beat(const double* estimate, const double* slack, float radius2) {
+    const double r2 = double(radius2) * (1.0 + 0x1p-23);
+    const __m256d e = _mm256_load_pd(estimate), s = _mm256_load_pd(slack), R = _mm256_set1_pd(r2);
+    const __m256d reach = _mm256_add_pd(R, _mm256_mul_pd(s, _mm256_add_pd(_mm256_set1_pd(2.0 * std::sqrt(r2)), s)));
+    return unsigned(_mm256_movemask_pd(_mm256_or_pd(_mm256_cmp_pd(e, R, _CMP_LE_OQ), _mm256_cmp_pd(e, reach, _CMP_LE_OQ))));
 }
 // Estimates of the four triangles' exact squared distances (the region logic of
 // primitive/point_triangle.hpp in double, four lanes at once, without its error-free refinements) and a

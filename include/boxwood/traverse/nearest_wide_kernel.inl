@@ -1,8 +1,9 @@
 // The body of the wide nearest traversal (traverse/nearest_wide.hpp), one per instruction set: included
 // once per ISA inside a namespace that defines `Point` (the query point in that ISA's registers),
 // `child_distances(node, point, d2, limit)` (the eight squared child box distances into d2, and the mask of
-// non-empty children within limit), `block_distances(block, point, d4)` (the four squared distances to the
-// boxes of a block's triangles), `block_estimates(block, point, d2, slack)` (see nearest_wide.hpp) and the macro BOXWOOD_NEAREST_TARGET. No include guard: it is meant to be
+// non-empty children within limit), `block_candidates(block, point, limit)` (the mask of a block's lanes holding a
+// triangle whose box lies within squared distance limit), `may_beat(estimate, slack, radius2)` (the lanes whose
+// estimate does not rule them out, as may_beat_one), `block_estimates(block, point, d2, slack)` (see nearest_wide.hpp) and the macro BOXWOOD_NEAREST_TARGET. No include guard: it is meant to be
 // included several times.
 
 // leaf(block, lane) runs the exact test for one triangle and may lower radius2.
@@ -34,22 +35,18 @@ BOXWOOD_NEAREST_TARGET void nearest_wide(const WideNode<8>* nodes, const Triangl
         } else {
             const std::uint32_t first = wide::leaf_first(word), end = first + wide::leaf_count(word);
             for (std::uint32_t b = first; b < end; ++b) {
-                alignas(16) float d4[4];
-                block_distances(blocks[b], q, d4);
-                unsigned candidates = 0;
-                for (unsigned l = 0; l < 4; ++l)
-                    candidates |= unsigned(d4[l] <= radius2 * nearest_widen && blocks[b].prim[l] != invalid_id) << l;
+                // The lanes whose triangle's box lies within the radius, then those whose estimate does not
+                // rule them out (may_beat, all four at once); a lane after an exact test that lowered the
+                // radius is checked again against the new one.
+                unsigned candidates = block_candidates(blocks[b], q, radius2 * nearest_widen);
                 if (!candidates) continue;
-                double estimate[4], slack[4];
+                alignas(32) double estimate[4], slack[4];
                 block_estimates(blocks[b], q, estimate, slack);
-                for (; candidates; candidates &= candidates - 1) {
+                const float radius_then = radius2;
+                for (candidates &= may_beat(estimate, slack, radius2); candidates; candidates &= candidates - 1) {
                     const unsigned l = unsigned(__builtin_ctz(candidates));
-                    // The exact test's distance (in double, before it is rounded to float) is at least the
-                    // estimate less its slack; a float within the radius rounds from below r2 (1 + 2^-23).
-                    // Test unless the estimate is beyond both.
-                    const double r2 = double(radius2) * (1.0 + 0x1p-23);
-                    if (estimate[l] <= r2 || estimate[l] <= r2 + slack[l] * (2.0 * std::sqrt(r2) + slack[l]))
-                        leaf(blocks[b], l);
+                    if (radius2 != radius_then && !may_beat_one(estimate[l], slack[l], radius2)) continue;
+                    leaf(blocks[b], l);
                 }
             }
         }
