@@ -28,7 +28,8 @@ BOXWOOD_NEAREST_TARGET void nearest_wide(const WideNode<8>* nodes, const Triangl
                         __builtin_prefetch(wide::is_leaf(c) ? static_cast<const void*>(blocks + wide::leaf_first(c))
                                                             : static_cast<const void*>(nodes + c));
                     }
-                    word = push_children(node, within, d2, stack, size);
+                    word = push_children(node, within, d2, stack, size,
+                                         [](unsigned m, const float* d) BOXWOOD_NEAREST_TARGET { return nearest_child(m, d); });
                 }
                 continue;
             }
