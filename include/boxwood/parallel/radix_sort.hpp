@@ -103,52 +103,6 @@ void scatter_pairs(const Key* src_k, const std::uint32_t* src_v, Key* dst_k, std
     });
 }
 
-template <class Key>
-bool cached_lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t* value_scratch, std::size_t n,
-                     unsigned lo, unsigned hi, unsigned digit_bits);
-[[nodiscard]] inline unsigned cached_digit_bits(std::size_t n, unsigned bits, unsigned widest);
-
-// LSD passes over bits [lo, hi) of the n pairs at keys/values (the bits above hi equal, or ignored), digits
-// of at most digit_bits, in `chunks` chunks on the pool; one chunk (one thread) takes cached_lsd_sort, its
-// digits narrowed to the input. The result ends at keys/values, or, without `settle`, wherever the last
-// moving pass left it: returns whether that is the scratch.
-template <class Key>
-bool lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t* value_scratch, std::size_t n,
-              unsigned lo, unsigned hi, unsigned digit_bits, std::size_t chunks, ThreadPool* pool, bool settle = true) {
-    if (n <= 32) {
-        const Key mask = hi >= sizeof(Key) * 8 ? ~Key(0) : (Key(1) << hi) - 1;
-        insertion_sort_pairs(keys, values, n, mask);
-        return false;
-    }
-    bool in_scratch = false;
-    if (const unsigned d = chunks == 1 ? cached_digit_bits(n, hi - lo, digit_bits) : 0; d != 0) {
-        in_scratch = cached_lsd_sort(keys, values, key_scratch, value_scratch, n, lo, hi, d);
-    } else {
-        const std::size_t stride = std::size_t{1} << digit_bits;
-        const auto counts = std::make_unique_for_overwrite<std::uint32_t[]>(chunks * stride);
-        Key* src_k = keys;
-        std::uint32_t* src_v = values;
-        Key* dst_k = key_scratch;
-        std::uint32_t* dst_v = value_scratch;
-        for (unsigned shift = lo; shift < hi; shift += digit_bits) {
-            const unsigned bits = std::min(digit_bits, hi - shift);
-            if (!digit_offsets(src_k, n, shift, bits, chunks, counts.get(), stride, pool)) continue;
-            scatter_pairs(src_k, src_v, dst_k, dst_v, n, shift, bits, chunks, counts.get(), stride, pool);
-            std::swap(src_k, dst_k);
-            std::swap(src_v, dst_v);
-        }
-        in_scratch = src_k != keys;
-    }
-    if (!settle) return in_scratch;
-    if (in_scratch) {  // an odd number of moving passes left the result in the scratch
-        parallel_for(pool, 0, n, 1 << 16, [&](std::size_t b, std::size_t e) {
-            std::copy(key_scratch + b, key_scratch + e, keys + b);
-            std::copy(value_scratch + b, value_scratch + e, values + b);
-        }, chunks == 1 ? 1 : 0);
-    }
-    return false;
-}
-
 // lsd_sort's passes on one thread (a bucket of the split below, or an input too small for the pool): the
 // counts of every digit in one read of the keys, kept on the stack (no allocation), then one scatter per
 // digit that moves anything. Bits [lo, hi) in digits of digit_bits; passes * 2^digit_bits at most
@@ -201,6 +155,48 @@ bool cached_lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::ui
         if (((bits + d - 1) / d) * (std::size_t{1} << d) <= cached_counts) return d;
     return 0;
 }
+
+// LSD passes over bits [lo, hi) of the n pairs at keys/values (the bits above hi equal, or ignored), digits
+// of at most digit_bits, in `chunks` chunks on the pool; one chunk (one thread) takes cached_lsd_sort, its
+// digits narrowed to the input. The result ends at keys/values, or, without `settle`, wherever the last
+// moving pass left it: returns whether that is the scratch.
+template <class Key>
+bool lsd_sort(Key* keys, std::uint32_t* values, Key* key_scratch, std::uint32_t* value_scratch, std::size_t n,
+              unsigned lo, unsigned hi, unsigned digit_bits, std::size_t chunks, ThreadPool* pool, bool settle = true) {
+    if (n <= 32) {
+        const Key mask = hi >= sizeof(Key) * 8 ? ~Key(0) : (Key(1) << hi) - 1;
+        insertion_sort_pairs(keys, values, n, mask);
+        return false;
+    }
+    bool in_scratch = false;
+    if (const unsigned d = chunks == 1 ? cached_digit_bits(n, hi - lo, digit_bits) : 0; d != 0) {
+        in_scratch = cached_lsd_sort(keys, values, key_scratch, value_scratch, n, lo, hi, d);
+    } else {
+        const std::size_t stride = std::size_t{1} << digit_bits;
+        const auto counts = std::make_unique_for_overwrite<std::uint32_t[]>(chunks * stride);
+        Key* src_k = keys;
+        std::uint32_t* src_v = values;
+        Key* dst_k = key_scratch;
+        std::uint32_t* dst_v = value_scratch;
+        for (unsigned shift = lo; shift < hi; shift += digit_bits) {
+            const unsigned bits = std::min(digit_bits, hi - shift);
+            if (!digit_offsets(src_k, n, shift, bits, chunks, counts.get(), stride, pool)) continue;
+            scatter_pairs(src_k, src_v, dst_k, dst_v, n, shift, bits, chunks, counts.get(), stride, pool);
+            std::swap(src_k, dst_k);
+            std::swap(src_v, dst_v);
+        }
+        in_scratch = src_k != keys;
+    }
+    if (!settle) return in_scratch;
+    if (in_scratch) {  // an odd number of moving passes left the result in the scratch
+        parallel_for(pool, 0, n, 1 << 16, [&](std::size_t b, std::size_t e) {
+            std::copy(key_scratch + b, key_scratch + e, keys + b);
+            std::copy(value_scratch + b, value_scratch + e, values + b);
+        }, chunks == 1 ? 1 : 0);
+    }
+    return false;
+}
+
 
 }  // namespace detail
 

@@ -110,6 +110,20 @@ inline E difference_of_products(E a, E b, E c, E d) {
         return a * b - c * d;
     }
 }
+
+// The watertight frame's axes, branch-free: kz the largest |d| from the comparisons xy = |dx| >= |dy|,
+// xz = |dx| >= |dz|, yz = |dy| >= |dz| (largest_axis's ties: x, then y); kx and ky the next two in cyclic
+// order, swapped when d[kz] < 0 so the winding is kept. WatertightRay and the block kernels' BlockRay both
+// take their axes from here.
+struct FrameAxes {
+    int kx, ky, kz;
+    [[nodiscard]] static constexpr int largest(int xy, int xz, int yz) { return 2 - 2 * (xy & xz) - ((1 - xy) & yz); }
+    [[nodiscard]] static constexpr FrameAxes of(int kz, bool negative) {
+        const int kx0 = (0x09 >> (2 * kz)) & 3, ky0 = (0x12 >> (2 * kz)) & 3;  // (kz + 1) % 3, (kz + 2) % 3
+        const int swap = (kx0 ^ ky0) & -int(negative);
+        return {kx0 ^ swap, ky0 ^ swap, kz};
+    }
+};
 }  // namespace detail
 
 // Whether the three vertices are exactly collinear (or coincide). Exact for float triangles whose edge
@@ -162,11 +176,8 @@ struct WatertightRay {
         const U dx0 = (y & m0) | (z & m1) | (x & m2), dy0 = (z & m0) | (x & m1) | (y & m2);
         const U neg = U(0) - U(dz < T(0));
         const T dx = std::bit_cast<T>((dy0 & neg) | (dx0 & ~neg)), dy = std::bit_cast<T>((dx0 & neg) | (dy0 & ~neg));
-        kz = 2 - 2 * z0 - z1;
-        const int kx0 = (0x09 >> (2 * kz)) & 3, ky0 = (0x12 >> (2 * kz)) & 3;  // (kz + 1) % 3, (kz + 2) % 3
-        const int swap = (kx0 ^ ky0) & -int(neg & 1u);
-        kx = kx0 ^ swap;
-        ky = ky0 ^ swap;
+        const detail::FrameAxes f = detail::FrameAxes::of(detail::FrameAxes::largest(xy, xz, yz), (neg & 1u) != 0);
+        kx = f.kx, ky = f.ky, kz = f.kz;
         sx = dx / dz;
         sy = dy / dz;
         sz = T(1) / dz;

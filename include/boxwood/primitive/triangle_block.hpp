@@ -145,13 +145,10 @@ struct BlockRay {
     [[gnu::always_inline]] explicit BlockRay(const Ray<float>& ray) {
         const float d[3] = {ray.dir.x, ray.dir.y, ray.dir.z}, o[3] = {ray.org.x, ray.org.y, ray.org.z};
         const float ax = std::fabs(d[0]), ay = std::fabs(d[1]), az = std::fabs(d[2]);
-        const int xy = ax >= ay, xz = ax >= az, yz = ay >= az;
-        kz = 2 - 2 * (xy & xz) - ((1 - xy) & yz);  // the largest axis, ties to x, then y
+        kz = FrameAxes::largest(ax >= ay, ax >= az, ay >= az);
         const float dz = d[kz];
-        const int kx0 = (0x09 >> (2 * kz)) & 3, ky0 = (0x12 >> (2 * kz)) & 3;  // (kz + 1) % 3, (kz + 2) % 3
-        const int swap = (kx0 ^ ky0) & -int(dz < 0.0f);                     // keeps the winding
-        kx = kx0 ^ swap;
-        ky = ky0 ^ swap;
+        const FrameAxes f = FrameAxes::of(kz, dz < 0.0f);
+        kx = f.kx, ky = f.ky;
         ox = o[kx], oy = o[ky], oz = o[kz];
         sx = d[kx] / dz;
         sy = d[ky] / dz;

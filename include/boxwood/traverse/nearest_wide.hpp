@@ -47,21 +47,9 @@ inline constexpr std::size_t nearest_stack_size = 7 * (max_tree_depth + 1);
 // others are pushed in lane order. Not sorted further: the batches start each search from a bound close
 // to the answer, and then every box within reach is visited whatever the order (sorting them was an
 // eighth of the query time).
-// The nearest of the children in mask (the lowest lane among equal distances), portable form.
-inline unsigned nearest_child_scalar(unsigned mask, const float* d2) {
-    unsigned best = unsigned(__builtin_ctz(mask));
-    for (unsigned m = mask & (mask - 1); m; m &= m - 1) {
-        const unsigned l = unsigned(__builtin_ctz(m));
-        best = d2[l] < d2[best] ? l : best;
-    }
-    return best;
-}
-
-// The children in mask: the nearest (by nearest(mask, d2)) returned to be visited next, the others pushed.
-template <class Nearest>
-inline std::uint32_t push_children(const WideNode<8>& node, unsigned mask, const float* d2, NearestEntry* stack,
-                                   std::size_t& size, Nearest&& nearest) {
-    const unsigned best = nearest(mask, d2);
+// The children in mask: lane `best` (each ISA's nearest_child) returned to be visited next, the others pushed.
+inline std::uint32_t push_children(const WideNode<8>& node, unsigned mask, unsigned best, const float* d2,
+                                   NearestEntry* stack, std::size_t& size) {
     for (unsigned m = mask & ~(1u << best); m; m &= m - 1) {
         const unsigned l = unsigned(__builtin_ctz(m));
         stack[size++] = NearestEntry{node.child[l], d2[l]};
@@ -134,7 +122,15 @@ inline unsigned block_candidates(const TriangleBlock& b, const Point& q, float l
     for (unsigned l = 0; l < 4; ++l) m |= unsigned(d4[l] <= limit) << l;
     return m & block_lanes(b);
 }
-inline unsigned nearest_child(unsigned mask, const float* d2) { return nearest_child_scalar(mask, d2); }
+// The nearest of the children in mask (the lowest lane among equal distances).
+inline unsigned nearest_child(unsigned mask, const float* d2) {
+    unsigned best = unsigned(__builtin_ctz(mask));
+    for (unsigned m = mask & (mask - 1); m; m &= m - 1) {
+        const unsigned l = unsigned(__builtin_ctz(m));
+        best = d2[l] < d2[best] ? l : best;
+    }
+    return best;
+}
 inline unsigned may_beat(const double* estimate, const double* slack, float radius2) {
     unsigned m = 0;
     for (unsigned l = 0; l < 4; ++l) m |= unsigned(may_beat_one(estimate[l], slack[l], radius2)) << l;
@@ -196,7 +192,7 @@ BOXWOOD_TARGET_AVX2 inline unsigned block_candidates(const TriangleBlock& b, con
     return unsigned(_mm_movemask_ps(_mm_cmp_ps(d4, _mm_set1_ps(limit), _CMP_LE_OQ))) &
            ~unsigned(_mm_movemask_ps(_mm_castsi128_ps(padding)));
 }
-// nearest_child_scalar's choice without its loop of data-dependent compares: the lanes outside mask set to +inf,
+// The portable nearest_child's choice without its loop of data-dependent compares: the lanes outside mask set to +inf,
 // the minimum by three shuffles, the lowest lane equal to it (d2 holds no NaN: squared distances to boxes).
 BOXWOOD_TARGET_AVX2 inline unsigned nearest_child(unsigned mask, const float* d2) {
     const __m256i bit = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);

@@ -3,7 +3,7 @@
 // `child_distances(node, point, d2, limit)` (the eight squared child box distances into d2, and the mask of
 // non-empty children within limit), `block_candidates(block, point, limit)` (the mask of a block's lanes holding a
 // triangle whose box lies within squared distance limit), `may_beat(estimate, slack, radius2)` (the lanes whose
-// estimate does not rule them out, as may_beat_one), `block_estimates(block, point, d2, slack)` (see nearest_wide.hpp) and the macro BOXWOOD_NEAREST_TARGET. No include guard: it is meant to be
+// estimate does not rule them out, as may_beat_one), `nearest_child(mask, d2)` (the nearest child in mask), `block_estimates(block, point, d2, slack)` (see nearest_wide.hpp) and the macro BOXWOOD_NEAREST_TARGET. No include guard: it is meant to be
 // included several times.
 
 // leaf(block, lane) runs the exact test for one triangle and may lower radius2.
@@ -28,8 +28,7 @@ BOXWOOD_NEAREST_TARGET void nearest_wide(const WideNode<8>* nodes, const Triangl
                         __builtin_prefetch(wide::is_leaf(c) ? static_cast<const void*>(blocks + wide::leaf_first(c))
                                                             : static_cast<const void*>(nodes + c));
                     }
-                    word = push_children(node, within, d2, stack, size,
-                                         [](unsigned m, const float* d) BOXWOOD_NEAREST_TARGET { return nearest_child(m, d); });
+                    word = push_children(node, within, nearest_child(within, d2), d2, stack, size);
                 }
                 continue;
             }

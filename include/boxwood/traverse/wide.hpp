@@ -66,6 +66,9 @@ struct Lanes {
         return r;
     }
     static vf set1(float x) { return map([&](std::size_t) { return x; }); }
+    // Whether the ray's origin and direction are finite. Every wide walk turns other rays away (they hit
+    // nothing, as the binary path's slab test never accepts one): their NaN slab distances would let them into
+    // empty lanes, whose infinite boxes are otherwise what keeps traversal out of them.
     static bool finite_ray(const Ray<float>& ray) {
         return std::isfinite(ray.org.x) && std::isfinite(ray.org.y) && std::isfinite(ray.org.z) &&
                std::isfinite(ray.dir.x) && std::isfinite(ray.dir.y) && std::isfinite(ray.dir.z);
@@ -112,7 +115,7 @@ namespace wide_avx2 {
 template <std::size_t N>
 struct Lanes;
 
-// Whether a ray's origin and direction are finite: the ray's eight floats (org, tmin, dir, tmax) in one load,
+// Lanes::finite_ray (see the portable one): the ray's eight floats (org, tmin, dir, tmax) in one load,
 // |x| < inf on lanes 0-2 and 4-6 (NaN fails it too). Six scalar compares and branches were 25 instructions of
 // a ray's set-up.
 BOXWOOD_TARGET_AVX2 inline bool finite_ray_avx2(const Ray<float>& ray) {

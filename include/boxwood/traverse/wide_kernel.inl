@@ -1,5 +1,6 @@
 // The wide traversal kernel, one body for every instruction set: traverse/wide.hpp includes this file
-// once per ISA, inside a namespace that defines `Lanes<N>` (the N-lane vector vocabulary), `LeafRay` and `leaf_test`
+// once per ISA, inside a namespace that defines `Lanes<N>` (the N-lane vector vocabulary, with finite_ray: see
+// wide.hpp), `LeafRay` and `leaf_test`
 // and the macro BOXWOOD_WIDE_TARGET (the function attribute that compiles the body for that ISA), in the
 // manner of Embree's per-ISA kernels. No include guard: it is meant to be included several times.
 
@@ -77,14 +78,6 @@ BOXWOOD_WIDE_TARGET inline void prefetch_child(const Node* nodes, const Triangle
     for (std::size_t o = 0; o < bytes; o += 64) __builtin_prefetch(p + o);
 }
 
-// Whether the ray's origin and direction are finite. Every wide walk turns other rays away (they hit nothing,
-// as the binary path's slab test never accepts one): their NaN slab distances would let them into empty
-// lanes, whose infinite boxes are otherwise what keeps traversal out of them.
-template <class L>
-BOXWOOD_WIDE_TARGET inline bool finite_ray(const Ray<float>& ray) {
-    return L::finite_ray(ray);
-}
-
 // A traversal stack entry: a child word and the distance at which the ray enters its box.
 struct StackEntry {
     std::uint32_t word;
@@ -122,7 +115,7 @@ BOXWOOD_WIDE_TARGET bool wide_kernel_from(const Node* nodes, const TriangleBlock
                                           Hit<float>& hit, TraversalCounters* counters, std::uint32_t root) {
     using vf = typename L::vf;
     constexpr std::size_t N = Node::width;
-    if (!finite_ray<L>(ray)) return false;
+    if (!L::finite_ray(ray)) return false;
     const WideRay r(ray);
     const LeafRay lr(ray);
     const float tmin = ray.tmin;
@@ -212,7 +205,7 @@ BOXWOOD_WIDE_TARGET void wide_all_kernel(const Node* nodes, const TriangleBlock*
                                          std::vector<Hit<float>>& hits) {
     using vf = typename L::vf;
     constexpr std::size_t N = Node::width;
-    if (!finite_ray<L>(ray)) return;
+    if (!L::finite_ray(ray)) return;
     const WideRay r(ray);
     const LeafRay lr(ray);
     const float tmin = ray.tmin, tmax = ray.tmax;
@@ -261,7 +254,7 @@ template <class L, class Node, class Leaf>
 BOXWOOD_WIDE_TARGET void wide_visit(const Node* nodes, Ray<float>& ray, Leaf& leaf) {
     using vf = typename L::vf;
     constexpr std::size_t N = Node::width;
-    if (!finite_ray<L>(ray)) return;
+    if (!L::finite_ray(ray)) return;
     const WideRay r(ray);
     const SlabRay<L> slab(r, ray.tmin);
     using Entry = StackEntry;
