@@ -22,6 +22,10 @@
 #include "boxwood/traverse/packet.hpp"
 #include "boxwood/traverse/wide.hpp"
 
+#if BOXWOOD_X86
+#include <immintrin.h>
+#endif
+
 namespace boxwood {
 
 // Node: WideNode<8> (the default), WideNode<4> or CompressedWideNode. Leaf words name ranges of `blocks`
@@ -126,6 +130,59 @@ struct LeafOrderLanes {
     }
 };
 
+// node.union_box() without a branch per lane: an empty lane's +inf/-inf planes drop out of the minimum and
+// maximum by themselves, so each plane is a reduction over all lanes (the same box; where +0 and -0 meet,
+// either sign).
+template <std::size_t N>
+[[nodiscard]] inline Aabb<float> slot_union(const WideNode<N>& node) {
+#if BOXWOOD_X86
+    if constexpr (N == 8) {
+        float out[6];
+        for (std::size_t r = 0; r < 6; ++r) {
+            const __m128 a = _mm_load_ps(node.bounds[r]), b = _mm_load_ps(node.bounds[r] + 4);
+            __m128 m = r < 3 ? _mm_min_ps(a, b) : _mm_max_ps(a, b);
+            const __m128 h = _mm_movehl_ps(m, m);
+            m = r < 3 ? _mm_min_ps(m, h) : _mm_max_ps(m, h);
+            const __m128 q = _mm_shuffle_ps(m, m, _MM_SHUFFLE(1, 1, 1, 1));
+            out[r] = _mm_cvtss_f32(r < 3 ? _mm_min_ss(m, q) : _mm_max_ss(m, q));
+        }
+        return {{out[0], out[1], out[2]}, {out[3], out[4], out[5]}};
+    }
+#endif
+    return node.union_box();
+}
+
+// The inner slots of a refit: each is set to the union of its child's slots, children before parents. With
+// `ordered` (every inner child follows its parent in the array, the collapse's order) a sweep from the last
+// node to the first; otherwise a reverse pre-order walk.
+template <std::size_t N>
+void refit_wide_inner(WideMeshBvh<WideNode<N>>& bvh, bool ordered) {
+    WideNode<N>* nodes = bvh.nodes.data();
+    auto inner_slots = [nodes](std::uint32_t n) {
+        for (std::size_t l = 0; l < N; ++l) {
+            const std::uint32_t w = nodes[n].child[l];
+            if (w != wide::empty_child && !wide::is_leaf(w)) nodes[n].set_box(l, slot_union(nodes[w]));
+        }
+    };
+    if (ordered) {
+        for (std::size_t i = bvh.nodes.size(); i-- > 0;) inner_slots(std::uint32_t(i));
+        return;
+    }
+    std::vector<std::uint32_t> order;
+    order.reserve(bvh.nodes.size());
+    std::vector<std::uint32_t> stack{0};
+    while (!stack.empty()) {
+        const std::uint32_t n = stack.back();
+        stack.pop_back();
+        order.push_back(n);
+        for (std::size_t l = 0; l < N; ++l) {
+            const std::uint32_t w = nodes[n].child[l];
+            if (w != wide::empty_child && !wide::is_leaf(w)) stack.push_back(w);
+        }
+    }
+    for (auto it = order.rbegin(); it != order.rend(); ++it) inner_slots(*it);
+}
+
 // refit_wide (below) with the lanes read through `lanes`.
 template <std::size_t N, class Lanes>
 void refit_wide_with(WideMeshBvh<WideNode<N>>& bvh, const Lanes& lanes, ThreadPool* pool) {
@@ -164,29 +221,7 @@ void refit_wide_with(WideMeshBvh<WideNode<N>>& bvh, const Lanes& lanes, ThreadPo
             }
         }
     });
-    auto inner_slots = [nodes](std::uint32_t n) {
-        for (std::size_t l = 0; l < N; ++l) {
-            const std::uint32_t w = nodes[n].child[l];
-            if (w != wide::empty_child && !wide::is_leaf(w)) nodes[n].set_box(l, nodes[w].union_box());
-        }
-    };
-    if (ordered) {
-        for (std::size_t i = bvh.nodes.size(); i-- > 0;) inner_slots(std::uint32_t(i));
-        return;
-    }
-    std::vector<std::uint32_t> order;
-    order.reserve(bvh.nodes.size());
-    std::vector<std::uint32_t> stack{0};
-    while (!stack.empty()) {
-        const std::uint32_t n = stack.back();
-        stack.pop_back();
-        order.push_back(n);
-        for (std::size_t l = 0; l < N; ++l) {
-            const std::uint32_t w = nodes[n].child[l];
-            if (w != wide::empty_child && !wide::is_leaf(w)) stack.push_back(w);
-        }
-    }
-    for (auto it = order.rbegin(); it != order.rend(); ++it) inner_slots(*it);
+    refit_wide_inner(bvh, ordered);
 }
 }  // namespace detail
 

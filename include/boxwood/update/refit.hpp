@@ -178,6 +178,23 @@ void refit(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, ThreadPool* pool
 }
 
 namespace detail {
+// Every box of mesh.bvh from mesh.triangles (leaf order, already moved).
+template <class T>
+void refit_leaf_order_boxes(MeshBvh<T>& mesh, ThreadPool* pool) {
+    const Triangle<T>* leaf_tris = mesh.triangles.data();
+    refit_boxes(mesh.bvh, [leaf_tris](std::uint32_t b, std::uint32_t e) {
+        if constexpr (std::is_same_v<T, float>) {
+            TriangleBounds box;
+            for (std::uint32_t k = b; k < e; ++k) box.add(leaf_tris[k]);
+            return box.box();
+        } else {
+            Aabb<T> box;
+            for (std::uint32_t k = b; k < e; ++k) box.extend(leaf_tris[k].bounds());
+            return box;
+        }
+    }, pool);
+}
+
 // refit(mesh, tris) once tris are known to be finite (make_triangles' output is): the count is checked, the
 // values are not.
 template <class T>
@@ -194,17 +211,7 @@ void refit_checked(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, ThreadPo
             leaf_tris[k] = tris[ids[k]];
         }
     });
-    detail::refit_boxes(mesh.bvh, [leaf_tris](std::uint32_t b, std::uint32_t e) {
-        if constexpr (std::is_same_v<T, float>) {
-            TriangleBounds box;
-            for (std::uint32_t k = b; k < e; ++k) box.add(leaf_tris[k]);
-            return box.box();
-        } else {
-            Aabb<T> box;
-            for (std::uint32_t k = b; k < e; ++k) box.extend(leaf_tris[k].bounds());
-            return box;
-        }
-    }, pool);
+    refit_leaf_order_boxes(mesh, pool);
     // The wide form ray queries use keeps its topology too. Its blocks are filled from the leaf-order
     // triangles just written, read nearly in order, rather than by id from the caller's, scattered.
     if constexpr (std::is_same_v<T, float>) {

@@ -1,0 +1,346 @@
+#pragma once
+// Refit from vertex positions alone, for a float mesh that moves through an unchanged index buffer (the
+// usual animated or simulated mesh).
+//
+// refit(mesh, tris) (update/refit.hpp) rewrites both forms of a float MeshBvh from triangles in the caller's
+// order: it gathers them into leaf order (a scattered read, 31 MB for the 0.9M-triangle dragon), recomputes
+// the binary boxes from them, then fills the wide form's blocks from them again. The wide form is what ray
+// and closest-point queries read, and it can be refitted on its own with far less traffic: a VertexRefitMap,
+// made once per tree, lists each block lane's three vertex indices in block order, so refit_wide_vertices
+// reads the map in order and the vertices (12 bytes each, shared by about six triangles of a closed mesh, so
+// mostly from cache), and writes each block once. For the dragon on two cores that is about a third of the
+// time of the full refit.
+//
+// The binary tree and the leaf-order triangles are then left as they were: refit_binary_from_wide rewrites
+// them from the blocks (which hold the same float vertices, canonicalised as make_triangles does), for the
+// queries that read the binary form (overlap, collision, distance, frustum, all hits, k nearest, winding
+// numbers, serialisation...). The Python binding runs it on the first such query after a refit.
+//
+// Results are those of refit(mesh, make_triangles(vertices, faces)) bit for bit, but for the sign of a zero
+// box coordinate where +0 and -0 meet (the union is taken in another order; update/refit.hpp).
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <span>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "boxwood/input.hpp"
+#include "boxwood/mesh_bvh.hpp"
+#include "boxwood/parallel/thread_pool.hpp"
+#include "boxwood/primitive/triangle.hpp"
+#include "boxwood/primitive/triangle_block.hpp"
+#include "boxwood/simd/cpu.hpp"
+#include "boxwood/update/refit.hpp"
+#include "boxwood/wide_mesh_bvh.hpp"
+
+#if BOXWOOD_X86
+#include <immintrin.h>
+#endif
+
+namespace boxwood {
+
+// What a vertex refit needs of a tree and its faces, in the wide form's block order.
+struct VertexRefitMap {
+    // Block k's lane l: the vertex indices of its face at faces[4k + l]; a padding lane repeats lane 0's
+    // first vertex three times.
+    std::vector<std::array<std::uint32_t, 3>> faces;
+    // Block k's lane l: the binary slot (index into MeshBvh::triangles) holding the same triangle, or
+    // invalid_id for a padding lane. Every slot appears exactly once.
+    std::vector<std::uint32_t> slots;
+    // The largest vertex index any face uses: a refit needs more vertices than this.
+    std::uint32_t max_vertex = 0;
+
+    [[nodiscard]] bool empty() const { return faces.empty(); }
+    [[nodiscard]] std::size_t bytes() const {
+        return faces.size() * sizeof(faces[0]) + slots.size() * sizeof(std::uint32_t);
+    }
+};
+
+// The map for `mesh` (float, its wide form built) and the faces it was built from: face(id) returns face id
+// as three signed 64-bit indices into vertex_count vertices (make_triangles' accessor). Throws InputError
+// ("faces") for a face count other than the mesh's triangle count or the first face (by id) with an index
+// outside [0, vertex_count); std::invalid_argument when the mesh has no wide form or lists a triangle more
+// than once (a spatial split build: refit from triangles instead), std::logic_error when the wide form's
+// blocks do not hold the binary slots one each (a tree changed without refresh_wide).
+template <class FaceAt>
+[[nodiscard]] VertexRefitMap make_vertex_refit_map(const MeshBvh<float>& mesh, std::size_t vertex_count,
+                                                   std::size_t face_count, FaceAt&& face) {
+    if (mesh.wide.empty()) throw std::invalid_argument("a vertex refit needs the mesh's wide form (refresh_wide)");
+    if (face_count != mesh.triangles.size())
+        throw InputError("faces", InputError::npos,
+                         "refit got " + std::to_string(face_count) + " faces for a mesh of " +
+                             std::to_string(mesh.triangles.size()));
+    if (vertex_count > std::size_t{invalid_id})
+        throw InputError("vertices", InputError::npos, "too many vertices for a vertex refit (limit 2^32 - 1)");
+    const std::size_t slot_count = mesh.bvh.prim_ids.size();
+    std::vector<std::uint32_t> slot_of(face_count, invalid_id);
+    for (std::size_t s = 0; s < slot_count; ++s) {
+        const std::uint32_t id = mesh.bvh.prim_ids[s];
+        if (id >= face_count || slot_of[id] != invalid_id)
+            throw std::invalid_argument("the tree lists triangle " + std::to_string(id) +
+                                        " more than once (a spatial split build); refit from triangles instead");
+        slot_of[id] = std::uint32_t(s);
+    }
+    const auto n = static_cast<std::int64_t>(vertex_count);
+    // Checked in the caller's face order, so the error names the first bad face whatever the tree.
+    for (std::size_t id = 0; id < face_count; ++id) {
+        const std::array<std::int64_t, 3> f = face(id);
+        if (f[0] < 0 || f[1] < 0 || f[2] < 0 || f[0] >= n || f[1] >= n || f[2] >= n)
+            throw InputError("faces", id,
+                             "faces[" + std::to_string(id) + "] = (" + std::to_string(f[0]) + ", " +
+                                 std::to_string(f[1]) + ", " + std::to_string(f[2]) + ") refers to a vertex outside [0, " +
+                                 std::to_string(vertex_count) + ")");
+    }
+    VertexRefitMap map;
+    const std::size_t lanes = mesh.wide.blocks.size() * TriangleBlock::lanes;
+    map.faces.resize(lanes);
+    map.slots.resize(lanes);
+    std::vector<bool> seen(slot_count, false);
+    std::size_t covered = 0;
+    for (std::size_t k = 0; k < mesh.wide.blocks.size(); ++k) {
+        const TriangleBlock& block = mesh.wide.blocks[k];
+        for (std::size_t l = 0; l < TriangleBlock::lanes; ++l) {
+            const std::uint32_t id = block.prim[l];
+            const std::size_t at = k * TriangleBlock::lanes + l;
+            if (id == invalid_id) {
+                if (l == 0) throw std::logic_error("a wide block without a triangle in lane 0 (call refresh_wide)");
+                const std::uint32_t v = map.faces[at - l][0];
+                map.faces[at] = {v, v, v};
+                map.slots[at] = invalid_id;
+                continue;
+            }
+            if (id >= face_count || seen[slot_of[id]])
+                throw std::logic_error("the wide form does not hold the binary tree's triangles once each (call refresh_wide)");
+            const std::array<std::int64_t, 3> f = face(id);
+            map.faces[at] = {std::uint32_t(f[0]), std::uint32_t(f[1]), std::uint32_t(f[2])};
+            map.max_vertex = std::max({map.max_vertex, map.faces[at][0], map.faces[at][1], map.faces[at][2]});
+            map.slots[at] = slot_of[id];
+            seen[slot_of[id]] = true;
+            ++covered;
+        }
+    }
+    if (covered != slot_count)
+        throw std::logic_error("the wide form does not hold every triangle of the binary tree (call refresh_wide)");
+    return map;
+}
+
+namespace detail {
+// The first vertex (of `count`, three floats each at v) with a coordinate that is NaN or infinite, or
+// InputError::npos: chunks in parallel, each scanned four floats at a time without a branch per value.
+inline std::size_t first_non_finite_vertex(const float* v, std::size_t count, ThreadPool* pool) {
+    constexpr std::size_t grain = 1 << 15;  // vertices
+    std::vector<std::size_t> first((count + grain - 1) / grain, InputError::npos);
+    auto bad_vertex = [v](std::size_t i) {
+        return !(std::fabs(v[3 * i]) <= std::numeric_limits<float>::max() &&
+                 std::fabs(v[3 * i + 1]) <= std::numeric_limits<float>::max() &&
+                 std::fabs(v[3 * i + 2]) <= std::numeric_limits<float>::max());
+    };
+    parallel_for(pool, 0, count, grain, [&](std::size_t b, std::size_t e) {
+        std::size_t i = b;
+#if BOXWOOD_X86
+        const __m128 sign = _mm_set1_ps(-0.0f), max = _mm_set1_ps(std::numeric_limits<float>::max());
+        __m128 any = _mm_setzero_ps();
+        for (; i + 4 <= e; i += 4)  // four vertices: three loads; NaN compares "not <=" too
+            for (std::size_t k = 0; k < 3; ++k)
+                any = _mm_or_ps(any, _mm_cmpnle_ps(_mm_andnot_ps(sign, _mm_loadu_ps(v + 3 * i + 4 * k)), max));
+        if (_mm_movemask_ps(any) != 0) i = b;  // something in this chunk: find it one by one
+#endif
+        for (; i < e; ++i)
+            if (bad_vertex(i)) {
+                first[b / grain] = i;
+                return;
+            }
+    });
+    for (const std::size_t f : first)
+        if (f != InputError::npos) return f;
+    return InputError::npos;
+}
+
+// Throws unless `map` fits the wide tree and `xyz` holds vertex_count = xyz.size() / 3 vertices, all of them
+// finite, enough for every face.
+inline void check_vertex_refit(const WideMeshBvh<WideNode<8>>& wide, const VertexRefitMap& map,
+                               std::span<const float> xyz, ThreadPool* pool) {
+    if (map.faces.size() != wide.blocks.size() * TriangleBlock::lanes || map.slots.size() != map.faces.size())
+        throw std::invalid_argument("the vertex refit map was made for another tree");
+    if (xyz.size() % 3 != 0) throw InputError("vertices", InputError::npos, "vertices must hold 3 floats each");
+    const std::size_t count = xyz.size() / 3;
+    if (map.empty() || std::size_t(map.max_vertex) >= count)
+        throw InputError("vertices", InputError::npos,
+                         "the faces use vertex " + std::to_string(map.max_vertex) + " of " + std::to_string(count));
+    const float* v = xyz.data();
+    if (const std::size_t bad = first_non_finite_vertex(v, count, pool); bad != InputError::npos) {
+        throw InputError("vertices", bad,
+                         "vertices[" + std::to_string(bad) + "] is not finite in float32: (" +
+                             std::to_string(v[3 * bad]) + ", " + std::to_string(v[3 * bad + 1]) + ", " +
+                             std::to_string(v[3 * bad + 2]) + ")");
+    }
+}
+
+// Lanes of `mask` whose triangle is zero-area get make_triangles' canonical form, and when lane 0 changes,
+// the padding lanes its first point (pack_triangle_blocks' padding).
+inline void canonicalise_lanes(TriangleBlock& block, unsigned mask) {
+    bool first_changed = false;
+    for (unsigned l = 0; l < TriangleBlock::lanes; ++l) {
+        if (!(mask >> l & 1u)) continue;
+        const Triangle<float> t = block.triangle(l);
+        if (!is_degenerate(t)) continue;
+        block.set_points(l, canonical_degenerate(t));
+        first_changed |= l == 0;
+    }
+    if (!first_changed) return;
+    const Vec3<float> p = block.triangle(0).p0;
+    for (unsigned l = 1; l < TriangleBlock::lanes; ++l)
+        if (block.prim[l] == invalid_id) block.set_points(l, {p, p, p});
+}
+
+// One block from the vertices, lane by lane (the portable form); `box` grows by its real lanes.
+[[gnu::always_inline]] inline void fill_block_scalar(TriangleBlock& block, const std::array<std::uint32_t, 3>* faces,
+                                                     const float* v, Aabb<float>& box) {
+    auto vertex = [v](std::uint32_t i) { return Vec3<float>{v[3 * i], v[3 * i + 1], v[3 * i + 2]}; };
+    Triangle<float> first{};
+    for (std::size_t l = 0; l < TriangleBlock::lanes; ++l) {
+        if (block.prim[l] == invalid_id) {
+            block.set_points(l, {first.p0, first.p0, first.p0});
+            continue;
+        }
+        Triangle<float> t{vertex(faces[l][0]), vertex(faces[l][1]), vertex(faces[l][2])};
+        if (is_degenerate(t)) t = canonical_degenerate(t);
+        if (l == 0) first = t;
+        block.set_points(l, t);
+        box.extend(t.bounds());
+    }
+}
+
+#if BOXWOOD_X86
+// The SSE form: each vertex row of the block is four unaligned vertex loads and a transpose. A load takes 16
+// bytes, so the last vertex is read from a padded copy (`last`) rather than past the caller's array.
+struct VertexRows {
+    const float* v;
+    std::uint32_t tail;  // the index of the last vertex
+    const float* last;   // its three floats and a fourth
+    [[gnu::always_inline]] __m128 load(std::uint32_t i) const { return _mm_loadu_ps(i < tail ? v + 3 * std::size_t(i) : last); }
+};
+
+// The lanes whose triangle is certainly not zero-area, as a mask. A lane is kept out (left to the exact test)
+// unless some component c = p - q of its cross product, computed in float as t = p' - q', satisfies
+// |t| > max(2^-18 |p' + q'|, 2^-100). The float edges and products are within 2^-24 relative of the exact
+// ones, but for an absolute 2^-149 where a product is subnormal, so the exact c differs from t by less than
+// 2^-21 (|p'| + |q'|) + 2^-147. Where p' and q' have one sign, |p'| + |q'| = |p' + q'| and the bound is below
+// |t|; where they have opposite signs, |p'| + |q'| is |t| itself (up to a rounding), so again c != 0. Nor then
+// is the double computation of is_degenerate, which is closer still. Overflow and NaN fail the comparison:
+// kept out.
+[[gnu::always_inline]] inline unsigned surely_proper(const __m128 p[3][3]) {
+    const __m128 ax = _mm_sub_ps(p[1][0], p[0][0]), ay = _mm_sub_ps(p[1][1], p[0][1]), az = _mm_sub_ps(p[1][2], p[0][2]);
+    const __m128 bx = _mm_sub_ps(p[2][0], p[0][0]), by = _mm_sub_ps(p[2][1], p[0][1]), bz = _mm_sub_ps(p[2][2], p[0][2]);
+    const __m128 sign = _mm_set1_ps(-0.0f), margin = _mm_set1_ps(0x1p-18f), tiny = _mm_set1_ps(0x1p-100f);
+    auto sure = [&](__m128 a, __m128 b, __m128 c, __m128 d) {
+        const __m128 pv = _mm_mul_ps(a, b), qv = _mm_mul_ps(c, d);
+        const __m128 t = _mm_andnot_ps(sign, _mm_sub_ps(pv, qv)), u = _mm_andnot_ps(sign, _mm_add_ps(pv, qv));
+        return _mm_cmpgt_ps(t, _mm_max_ps(_mm_mul_ps(margin, u), tiny));
+    };
+    const __m128 any = _mm_or_ps(_mm_or_ps(sure(ay, bz, az, by), sure(az, bx, ax, bz)), sure(ax, by, ay, bx));
+    return unsigned(_mm_movemask_ps(any));
+}
+
+// One block from the vertices; lo/hi grow by its lanes (padding lanes repeat a point of lane 0).
+[[gnu::always_inline]] inline void fill_block_sse(TriangleBlock& block, const std::array<std::uint32_t, 3>* faces,
+                                                  const VertexRows& rows, __m128& lo, __m128& hi) {
+    __m128 p[3][3];
+    for (std::size_t k = 0; k < 3; ++k) {
+        __m128 a = rows.load(faces[0][k]), b = rows.load(faces[1][k]), c = rows.load(faces[2][k]), d = rows.load(faces[3][k]);
+        lo = _mm_min_ps(lo, _mm_min_ps(_mm_min_ps(a, b), _mm_min_ps(c, d)));
+        hi = _mm_max_ps(hi, _mm_max_ps(_mm_max_ps(a, b), _mm_max_ps(c, d)));
+        _MM_TRANSPOSE4_PS(a, b, c, d);  // a, b, c: the x, y, z rows of vertex k
+        p[k][0] = a, p[k][1] = b, p[k][2] = c;
+        _mm_store_ps(block.p[k][0], a);
+        _mm_store_ps(block.p[k][1], b);
+        _mm_store_ps(block.p[k][2], c);
+    }
+    const __m128i ids = _mm_load_si128(reinterpret_cast<const __m128i*>(block.prim));
+    const unsigned real = ~unsigned(_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(ids, _mm_set1_epi32(-1))))) & 15u;
+    if (const unsigned unsure = real & ~surely_proper(p)) canonicalise_lanes(block, unsure);
+}
+#endif
+}  // namespace detail
+
+// Refits `wide` (the wide form of the mesh `map` was made for) to new vertex positions: xyz holds vertex i at
+// xyz[3i], xyz[3i + 1], xyz[3i + 2]. Every block is rewritten from the vertices and every child box
+// recomputed, the binary form untouched (refit_binary_from_wide). Throws InputError ("vertices") naming the
+// first non-finite vertex, or when there are too few for the faces; std::invalid_argument when the map was
+// made for another tree. Nothing is changed when it throws.
+inline void refit_wide_vertices(WideMeshBvh<WideNode<8>>& wide, const VertexRefitMap& map, std::span<const float> xyz,
+                                ThreadPool* pool = nullptr) {
+    detail::check_vertex_refit(wide, map, xyz, pool);
+    WideNode<8>* nodes = wide.nodes.data();
+    TriangleBlock* blocks = wide.blocks.data();
+    const std::array<std::uint32_t, 3>* faces = map.faces.data();
+#if BOXWOOD_X86
+    const std::size_t count = xyz.size() / 3;
+    alignas(16) const float last[4] = {xyz[3 * count - 3], xyz[3 * count - 2], xyz[3 * count - 1], 0.0f};
+    const detail::VertexRows rows{xyz.data(), std::uint32_t(count - 1), last};
+#endif
+    std::atomic<bool> ordered{true};
+    parallel_for(pool, 0, wide.nodes.size(), 1 << 8, [&](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) {
+            WideNode<8>& node = nodes[i];
+            for (std::size_t l = 0; l < 8; ++l) {
+                const std::uint32_t w = node.child[l];
+                if (w == wide::empty_child) continue;
+                if (!wide::is_leaf(w)) {
+                    if (w <= i) ordered.store(false, std::memory_order_relaxed);
+                    continue;
+                }
+                const std::uint32_t first = wide::leaf_first(w), end = first + wide::leaf_count(w);
+#if BOXWOOD_X86
+                __m128 lo = _mm_set1_ps(std::numeric_limits<float>::infinity()), hi = _mm_sub_ps(_mm_setzero_ps(), lo);
+                for (std::uint32_t k = first; k < end; ++k)
+                    detail::fill_block_sse(blocks[k], faces + std::size_t(k) * TriangleBlock::lanes, rows, lo, hi);
+                alignas(16) float lo4[4], hi4[4];
+                _mm_store_ps(lo4, lo);
+                _mm_store_ps(hi4, hi);
+                node.set_box(l, {{lo4[0], lo4[1], lo4[2]}, {hi4[0], hi4[1], hi4[2]}});
+#else
+                Aabb<float> box;
+                for (std::uint32_t k = first; k < end; ++k)
+                    detail::fill_block_scalar(blocks[k], faces + std::size_t(k) * TriangleBlock::lanes, xyz.data(), box);
+                node.set_box(l, box);
+#endif
+            }
+        }
+    });
+    detail::refit_wide_inner(wide, ordered);
+}
+
+// Brings mesh.triangles and mesh.bvh's boxes up to date with mesh.wide after refit_wide_vertices: each slot's
+// triangle copied from its block lane, then every binary box recomputed. After it, mesh is what
+// refit(mesh, make_triangles(vertices, faces)) makes.
+inline void refit_binary_from_wide(MeshBvh<float>& mesh, const VertexRefitMap& map, ThreadPool* pool = nullptr) {
+    if (map.slots.size() != mesh.wide.blocks.size() * TriangleBlock::lanes)
+        throw std::invalid_argument("the vertex refit map was made for another tree");
+    const TriangleBlock* blocks = mesh.wide.blocks.data();
+    Triangle<float>* tris = mesh.triangles.data();
+    const std::uint32_t* slots = map.slots.data();
+    const std::size_t slot_count = mesh.triangles.size();
+    parallel_for(pool, 0, mesh.wide.blocks.size(), 1 << 12, [&](std::size_t b, std::size_t e) {
+        for (std::size_t k = b; k < e; ++k)
+            for (std::size_t l = 0; l < TriangleBlock::lanes; ++l)
+                if (const std::uint32_t s = slots[k * TriangleBlock::lanes + l]; s < slot_count)
+                    tris[s] = blocks[k].triangle(l);
+    });
+    detail::refit_leaf_order_boxes(mesh, pool);
+}
+
+// Both forms of `mesh` from new vertex positions: refit_wide_vertices, then refit_binary_from_wide.
+inline void refit_vertices(MeshBvh<float>& mesh, const VertexRefitMap& map, std::span<const float> xyz,
+                           ThreadPool* pool = nullptr) {
+    refit_wide_vertices(mesh.wide, map, xyz, pool);
+    refit_binary_from_wide(mesh, map, pool);
+}
+
+}  // namespace boxwood
