@@ -20,6 +20,7 @@
 #include "boxwood/io/serialize.hpp"
 #include "boxwood/query/signed_distance.hpp"
 #include "boxwood/update/policy.hpp"
+#include "boxwood/update/vertex_refit.hpp"
 #include "common.hpp"
 
 namespace boxwood::python {
@@ -47,6 +48,19 @@ struct MeshState {
 
     // Whether some triangle is listed more than once (a spatial split build).
     [[nodiscard]] bool has_duplicates() const { return mesh.triangles.size() != face_count; }
+
+    // Set by a vertex refit (float), which rewrites only the wide form that ray and closest-point queries read:
+    // the map that brings the binary form (mesh.bvh's boxes, mesh.triangles) up to date from the blocks. Set
+    // before the state is shared, read-only after.
+    std::shared_ptr<const VertexRefitMap> binary_from_wide;
+
+    // Brings the binary form up to date when a vertex refit left it behind (once; concurrent callers wait).
+    // Every reader of mesh.bvh or mesh.triangles calls it first, through PyMeshBvh::snapshot.
+    void sync_binary(ThreadPool* pool) {
+        if constexpr (std::is_same_v<T, float>) {
+            if (binary_from_wide) std::call_once(binary_once, [&] { refit_binary_from_wide(mesh, *binary_from_wide, pool); });
+        }
+    }
 
     // leaf_slot[caller's id] = one index of it in mesh.triangles.
     const std::vector<std::uint32_t>& leaf_slots() {
@@ -98,7 +112,7 @@ struct MeshState {
     std::mutex epo_mutex;
 
 private:
-    std::once_flag slots_once, winding_once, normals_once;
+    std::once_flag slots_once, winding_once, normals_once, binary_once;
     std::vector<std::uint32_t> leaf_slot;
     WindingData<T> winding_data;
     Pseudonormals<T> normals;
@@ -142,8 +156,15 @@ public:
         install(std::move(state));
     }
 
-    // The tree as it is now; queries hold it for their duration.
+    // The tree as it is now, both forms up to date; queries hold it for their duration.
     [[nodiscard]] std::shared_ptr<MeshState<T>> snapshot() const {
+        std::shared_ptr<MeshState<T>> state = snapshot_wide();
+        if (state->binary_from_wide) state->sync_binary(pool_lease().get());
+        return state;
+    }
+    // The same for queries that read only the wide form of a float tree (rays, closest points) or no form at
+    // all: the binary form may be behind it (a vertex refit's; MeshState::sync_binary).
+    [[nodiscard]] std::shared_ptr<MeshState<T>> snapshot_wide() const {
         std::lock_guard lock(*mutex_);
         return state_;
     }
@@ -175,17 +196,34 @@ public:
         {
             nb::gil_scoped_release release;
             std::lock_guard writer(*writer_mutex_);  // one refit at a time; queries go on on the old state
-            const std::shared_ptr<MeshState<T>> old = snapshot();
+            const std::shared_ptr<MeshState<T>> old = snapshot_wide();
             if (nf != old->face_count)
                 throw std::invalid_argument("faces has " + std::to_string(nf) + " rows for a tree of " +
                                             std::to_string(old->face_count) + " triangles");
             if (old->has_duplicates())
                 throw std::invalid_argument("refit and update do not support trees that list triangles more than once "
                                             "(builder 'spatial_split'); rebuild instead");
+            // A refit only, of a float tree with its wide form: the wide form straight from the vertices, the
+            // binary form left for the first query that reads it (update/vertex_refit.hpp). Null when the
+            // slow path below must run instead.
+            std::shared_ptr<const VertexRefitMap> map = repair ? nullptr : vertex_map(*old, faces, nv, f);
+            std::span<const float> xyz;
+            if (map) xyz = float_vertices(vertices, v, nv, p);
+            // A bad vertex (or too few for the faces) is reported by the slow path, in its own words.
+            if constexpr (std::is_same_v<T, float>) {
+                if (map) {
+                    try {
+                        detail::check_vertex_refit(old->mesh.wide, *map, xyz, p);
+                    } catch (const InputError&) {
+                        map = nullptr;
+                    }
+                }
+            }
             std::vector<Triangle<T>>& tris = scratch_triangles_;
-            make_triangles_into<T>(
-                tris, nv, [&](std::size_t i) { return std::array<double, 3>{v(i, 0), v(i, 1), v(i, 2)}; }, nf,
-                [&](std::size_t i) { return std::array<std::int64_t, 3>{f(i, 0), f(i, 1), f(i, 2)}; }, p);
+            if (!map)
+                make_triangles_into<T>(
+                    tris, nv, [&](std::size_t i) { return std::array<double, 3>{v(i, 0), v(i, 1), v(i, 2)}; }, nf,
+                    [&](std::size_t i) { return std::array<std::int64_t, 3>{f(i, 0), f(i, 1), f(i, 2)}; }, p);
             auto state = std::make_shared<MeshState<T>>();
             // Into the buffers of the state before last when nobody held it any more: copying into memory
             // already paged in, rather than fresh pages, was most of a Python refit of a large mesh. When that
@@ -215,12 +253,18 @@ public:
                     config.quality_rebuild_ms = build_ms_;
                 }
                 // New thresholds: the tree as it is now becomes the reference that growth is measured against.
-                if (!same_policy(policy_->config(), config)) policy_.emplace(old->mesh, config);
+                if (!same_policy(policy_->config(), config)) {
+                    old->sync_binary(p);  // the policy measures the binary tree
+                    policy_.emplace(old->mesh, config);
+                }
                 policy_->set_ray_ms(ray_ms);  // the caller's ray time may change every frame: not a new reference
                 report = update<T>(state->mesh, tris, *policy_, p);
                 if (report.action != UpdateAction::refit) state->topology = MeshState<T>::next_topology();
                 if (report.action == UpdateAction::full_rebuild)
                     state->rebuilt_with = report.rebuilt_with_quality ? *config.quality_rebuild : config.rebuild;
+            } else if (map) {
+                if constexpr (std::is_same_v<T, float>) detail::refit_wide_vertices_checked(state->mesh.wide, *map, xyz, p);
+                state->binary_from_wide = map;
             } else {
                 detail::refit_checked<T>(state->mesh, tris, p);  // make_triangles_into checked them
             }
@@ -253,6 +297,47 @@ public:
         return d;
     }
 
+    // The vertex refit map for `state`'s tree and these faces (the Python layer's own array, the same every
+    // call): made on the first refit of a tree, kept while refits keep its topology. Null where a vertex
+    // refit does not apply: double, no wide form, a spatial split tree, faces out of range (the slow path
+    // reports them). Called under writer_mutex_.
+    std::shared_ptr<const VertexRefitMap> vertex_map(const MeshState<T>& state, const AnyArray& faces, std::size_t nv,
+                                                     const Strided2D<std::int64_t>& f) {
+        if constexpr (!std::is_same_v<T, float>) {
+            return nullptr;
+        } else {
+            if (state.mesh.wide.empty() || state.has_duplicates()) return nullptr;
+            if (vertex_map_ && vertex_map_topology_ == state.topology && vertex_map_faces_ == faces.data())
+                return vertex_map_;
+            vertex_map_.reset();
+            try {
+                vertex_map_ = std::make_shared<const VertexRefitMap>(make_vertex_refit_map(
+                    state.mesh, nv, faces.shape(0),
+                    [&](std::size_t i) { return std::array<std::int64_t, 3>{f(i, 0), f(i, 1), f(i, 2)}; }));
+            } catch (const InputError&) {
+                return nullptr;  // faces out of range for these vertices: the slow path says which
+            }
+            vertex_map_topology_ = state.topology;
+            vertex_map_faces_ = faces.data();
+            return vertex_map_;
+        }
+    }
+
+    // The vertices as 3 nv floats: the caller's array itself when it is C-contiguous float32, else converted
+    // (rounded to float as make_triangles rounds) into a buffer kept for the next refit. Under writer_mutex_.
+    std::span<const float> float_vertices(const AnyArray& vertices, const Strided2D<double>& v, std::size_t nv,
+                                          ThreadPool* pool) {
+        if (dtype_kind(vertices) == Kind::f32 && (nv < 2 || vertices.stride(0) == 3) && vertices.stride(1) == 1)
+            return {static_cast<const float*>(vertices.data()), 3 * nv};
+        scratch_vertices_.resize(3 * nv);
+        float* out = scratch_vertices_.data();
+        parallel_for(pool, 0, nv, 1 << 14, [&](std::size_t b, std::size_t e) {
+            for (std::size_t i = b; i < e; ++i)
+                for (std::size_t a = 0; a < 3; ++a) out[3 * i + a] = static_cast<float>(v(i, a));
+        });
+        return scratch_vertices_;
+    }
+
     // Fills t, prim_id, u, v (and counters, points, normals when given) for each ray.
     void intersect(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin, const AnyArray& tmax,
                    Out1D<T> t, Out1D<std::int32_t> prim, Out1D<T> u, Out1D<T> v, nb::handle threads,
@@ -266,7 +351,8 @@ public:
         const std::span<TraversalCounters> c = counter_span(counters, n);
         T* pts = optional_n3(points, n, "points");
         T* nrm = optional_n3(normals, n, "normals");
-        const std::shared_ptr<MeshState<T>> state = snapshot();
+        // Normals are read from the leaf-order triangles; hits and points need the wide form only.
+        const std::shared_ptr<MeshState<T>> state = nrm ? snapshot() : snapshot_wide();
         const MeshBvh<T>& mesh = state->mesh;
         nb::gil_scoped_release release;
         const std::uint32_t* slot = nrm ? state->leaf_slots().data() : nullptr;
@@ -314,7 +400,7 @@ public:
         const std::size_t n = rays.size();
         if (out.shape(0) != n) throw nb::value_error("output array must match the ray count");
         const std::span<TraversalCounters> c = counter_span(counters, n);
-        const std::shared_ptr<MeshState<T>> state = snapshot();
+        const std::shared_ptr<MeshState<T>> state = snapshot_wide();
         const MeshBvh<T>& mesh = state->mesh;
         nb::gil_scoped_release release;
         bool* result = out.data();
@@ -393,7 +479,7 @@ public:
         return d;
     }
 
-    std::size_t size() const { return snapshot()->face_count; }
+    std::size_t size() const { return snapshot_wide()->face_count; }
     nb::tuple bounds() const {
         const std::shared_ptr<MeshState<T>> state = snapshot();
         const MeshBvh<T>& mesh_ = state->mesh;
@@ -611,6 +697,11 @@ private:
     // Guarded by writer_mutex_: the triangles of the last refit, and the buffers of the tree before last (see
     // move_vertices), reused frame after frame.
     std::vector<Triangle<T>> scratch_triangles_;
+    std::vector<float> scratch_vertices_;
+    // The vertex refit map of the tree with topology vertex_map_topology_ and the faces at vertex_map_faces_.
+    std::shared_ptr<const VertexRefitMap> vertex_map_;
+    std::uint64_t vertex_map_topology_ = 0;
+    const void* vertex_map_faces_ = nullptr;
     MeshBvh<T> spare_;
     std::uint64_t spare_topology_ = 0;  // spare_'s MeshState::topology; 0 for none
     std::unique_ptr<std::mutex> mutex_ = std::make_unique<std::mutex>();

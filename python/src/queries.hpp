@@ -105,7 +105,7 @@ nb::tuple closest_point(const PyMeshBvh<T>& bvh, const AnyArray& points, double 
     const std::vector<Vec3<T>> p = gather_points<T>(points, "points", lease);
     const std::size_t n = p.size();
     if (!(max_distance >= 0)) throw nb::value_error("max_distance must be >= 0 (inf for no limit)");
-    const auto state = bvh.snapshot();
+    const auto state = bvh.snapshot_wide();  // closest points read the wide form where there is one
     std::vector<T> distance(n), point(3 * n), u(n), v(n);
     std::vector<std::uint32_t> prim(n);
     {

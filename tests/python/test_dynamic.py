@@ -40,6 +40,113 @@ def test_refit_answers_like_a_fresh_build(dtype):
         bvh.refit(moved[:10])  # faces refer to vertices past the end
 
 
+def _binary_queries(bvh, other, rng_seed=3):
+    """Every query that reads the binary form of the tree (and so must see a refit), as comparable values."""
+    rng = np.random.default_rng(rng_seed)
+    P = rng.uniform(-2, 2, (120, 3))
+    o, d = rng.uniform(-2, 2, (200, 3)), rng.normal(size=(200, 3))
+    lo = P[:20] - 0.3
+    offsets, ids = bvh.overlap_box(lo, lo + 0.6)
+    s_off, s_ids = bvh.overlap_sphere(P[:20], np.full(20, 0.4))
+    a_off, a_t, a_prim = bvh.intersect_all(o, d)
+    _, k_dist = bvh.nearest(P, 3)
+    vp = np.array([[1.2, 0, 0, 0], [0, 1.2, 0, 0], [0, 0, -1.0, -0.2], [0, 0, -1, 0]]) @ np.array(
+        [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, -3.0], [0, 0, 0, 1]])
+    out = {
+        "overlap_box": [sorted(ids[offsets[i]:offsets[i + 1]]) for i in range(20)],
+        "overlap_sphere": [sorted(s_ids[s_off[i]:s_off[i + 1]]) for i in range(20)],
+        "intersect_all": (a_off, np.round(a_t, 4), a_prim),
+        "nearest": np.round(k_dist, 5),  # the ids may differ between equally near triangles (a shared vertex)
+        "frustum": np.sort(bvh.frustum(view_projection=vp)),
+        "winding": np.round(bvh.signed_distance(P, sign="winding"), 5),
+        "pseudonormal": np.round(bvh.signed_distance(P, sign="pseudonormal"), 5),
+        "contains": bvh.contains(P),
+        "normals": np.round(bvh.intersect(o, d, want_normal=True).normal, 5),
+        "collide": np.unique(boxwood.collide(bvh, other), axis=0),
+        "distance": round(boxwood.distance(bvh, other, transform=np.diag([1.0, 1, 1, 1])[:3] + [[0], [0], [3]]).distance, 5),
+        "bytes": boxwood.BVH.from_bytes(bvh.to_bytes()).intersect(o, d).prim_id,
+    }
+    return out
+
+
+def _assert_same(a, b):
+    for key in a:
+        x, y = a[key], b[key]
+        if isinstance(x, tuple):
+            for u, v in zip(x, y):
+                assert np.array_equal(np.asarray(u), np.asarray(v)), key
+        elif isinstance(x, list):
+            assert len(x) == len(y) and all(np.array_equal(u, v) for u, v in zip(x, y)), key
+        else:
+            assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True), key
+
+
+def test_refit_brings_every_binary_form_query_up_to_date():
+    # A float32 refit rewrites the wide form (rays, closest points) at once and the binary form the first time
+    # a query reads it; refits in a row with no such query between them, vertices of either dtype and any
+    # layout, and each query being the first after a refit must all answer as a fresh build does.
+    V, F = sphere()
+    V = V.astype(np.float32)
+    bvh = boxwood.BVH(V, F)
+    other = boxwood.BVH(V * np.float32(0.6) + np.float32(0.5), F)
+    twin = boxwood.BVH(V, F)  # refitted by update() with thresholds that never rebuild: the full refit
+    rng = np.random.default_rng(11)
+    names = list(_binary_queries(bvh, other))
+    for k in range(6):
+        moved = (V * (1 + 0.08 * k) + rng.normal(0, 0.01, V.shape)).astype(np.float32)
+        given = moved
+        if k == 2:
+            given = moved.astype(np.float64)  # converted to float32 first
+        if k == 3:
+            given = np.asfortranarray(moved)  # not C-contiguous
+        bvh.refit(given)
+        if k == 4:
+            bvh.refit(moved * np.float32(2))  # two refits in a row, nothing read between them
+            bvh.refit(given)
+        assert twin.update(moved, refit_threshold=1e9, rebuild_threshold=1e9)["action"] == "refit"
+        fresh = boxwood.BVH(moved, F)
+        # One binary query first (a different one each frame), then all of them.
+        first = names[k % len(names)]
+        assert first in _binary_queries(bvh, other)
+        _assert_same(_binary_queries(bvh, other), _binary_queries(fresh, other))
+        assert bvh.stats()["sah_cost"] == twin.stats()["sah_cost"]
+        o, d = rng.uniform(-2, 2, (300, 3)), rng.normal(size=(300, 3))
+        assert np.array_equal(bvh.intersect(o, d).prim_id, fresh.intersect(o, d).prim_id)
+        lo, hi = bvh.bounds
+        assert np.array_equal(lo, moved.min(0)) and np.array_equal(hi, moved.max(0))
+
+
+def test_refit_then_binary_queries_from_many_threads():
+    # The first binary-form query after a refit brings that form up to date once, whoever asks first; queries
+    # of both forms from several threads at once all see the refitted mesh.
+    import threading
+    V, F = sphere()
+    V = V.astype(np.float32)
+    bvh = boxwood.BVH(V, F)
+    rng = np.random.default_rng(5)
+    P = rng.uniform(-2, 2, (500, 3))
+    for k in range(4):
+        moved = V * np.float32(1 + 0.2 * k)
+        bvh.refit(moved)
+        fresh = boxwood.BVH(moved, F)
+        want_sd, want_cp = fresh.signed_distance(P), fresh.closest_point(P).distance
+        results, errors = [], []
+
+        def work(i):
+            try:
+                results.append(np.array_equal(bvh.signed_distance(P), want_sd) if i % 2 else
+                               np.array_equal(bvh.closest_point(P).distance, want_cp))
+            except Exception as e:  # noqa: BLE001 - reported below
+                errors.append(e)
+
+        threads = [threading.Thread(target=work, args=(i,)) for i in range(6)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert not errors and len(results) == 6 and all(results)
+
+
 def test_update_picks_refit_partial_or_rebuild():
     V, F = sphere()
     bvh = boxwood.BVH(V, F)

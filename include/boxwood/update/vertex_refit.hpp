@@ -267,23 +267,17 @@ struct VertexRows {
     if (const unsigned unsure = real & ~surely_proper(p)) canonicalise_lanes(block, unsure);
 }
 #endif
-}  // namespace detail
 
-// Refits `wide` (the wide form of the mesh `map` was made for) to new vertex positions: xyz holds vertex i at
-// xyz[3i], xyz[3i + 1], xyz[3i + 2]. Every block is rewritten from the vertices and every child box
-// recomputed, the binary form untouched (refit_binary_from_wide). Throws InputError ("vertices") naming the
-// first non-finite vertex, or when there are too few for the faces; std::invalid_argument when the map was
-// made for another tree. Nothing is changed when it throws.
-inline void refit_wide_vertices(WideMeshBvh<WideNode<8>>& wide, const VertexRefitMap& map, std::span<const float> xyz,
-                                ThreadPool* pool = nullptr) {
-    detail::check_vertex_refit(wide, map, xyz, pool);
+// refit_wide_vertices once check_vertex_refit has passed.
+inline void refit_wide_vertices_checked(WideMeshBvh<WideNode<8>>& wide, const VertexRefitMap& map,
+                                        std::span<const float> xyz, ThreadPool* pool) {
     WideNode<8>* nodes = wide.nodes.data();
     TriangleBlock* blocks = wide.blocks.data();
     const std::array<std::uint32_t, 3>* faces = map.faces.data();
 #if BOXWOOD_X86
     const std::size_t count = xyz.size() / 3;
     alignas(16) const float last[4] = {xyz[3 * count - 3], xyz[3 * count - 2], xyz[3 * count - 1], 0.0f};
-    const detail::VertexRows rows{xyz.data(), std::uint32_t(count - 1), last};
+    const VertexRows rows{xyz.data(), std::uint32_t(count - 1), last};
 #endif
     std::atomic<bool> ordered{true};
     parallel_for(pool, 0, wide.nodes.size(), 1 << 8, [&](std::size_t b, std::size_t e) {
@@ -300,7 +294,7 @@ inline void refit_wide_vertices(WideMeshBvh<WideNode<8>>& wide, const VertexRefi
 #if BOXWOOD_X86
                 __m128 lo = _mm_set1_ps(std::numeric_limits<float>::infinity()), hi = _mm_sub_ps(_mm_setzero_ps(), lo);
                 for (std::uint32_t k = first; k < end; ++k)
-                    detail::fill_block_sse(blocks[k], faces + std::size_t(k) * TriangleBlock::lanes, rows, lo, hi);
+                    fill_block_sse(blocks[k], faces + std::size_t(k) * TriangleBlock::lanes, rows, lo, hi);
                 alignas(16) float lo4[4], hi4[4];
                 _mm_store_ps(lo4, lo);
                 _mm_store_ps(hi4, hi);
@@ -308,13 +302,25 @@ inline void refit_wide_vertices(WideMeshBvh<WideNode<8>>& wide, const VertexRefi
 #else
                 Aabb<float> box;
                 for (std::uint32_t k = first; k < end; ++k)
-                    detail::fill_block_scalar(blocks[k], faces + std::size_t(k) * TriangleBlock::lanes, xyz.data(), box);
+                    fill_block_scalar(blocks[k], faces + std::size_t(k) * TriangleBlock::lanes, xyz.data(), box);
                 node.set_box(l, box);
 #endif
             }
         }
     });
-    detail::refit_wide_inner(wide, ordered);
+    refit_wide_inner(wide, ordered);
+}
+}  // namespace detail
+
+// Refits `wide` (the wide form of the mesh `map` was made for) to new vertex positions: xyz holds vertex i at
+// xyz[3i], xyz[3i + 1], xyz[3i + 2]. Every block is rewritten from the vertices and every child box
+// recomputed, the binary form untouched (refit_binary_from_wide). Throws InputError ("vertices") naming the
+// first non-finite vertex, or when there are too few for the faces; std::invalid_argument when the map was
+// made for another tree. Nothing is changed when it throws.
+inline void refit_wide_vertices(WideMeshBvh<WideNode<8>>& wide, const VertexRefitMap& map, std::span<const float> xyz,
+                                ThreadPool* pool = nullptr) {
+    detail::check_vertex_refit(wide, map, xyz, pool);
+    detail::refit_wide_vertices_checked(wide, map, xyz, pool);
 }
 
 // Brings mesh.triangles and mesh.bvh's boxes up to date with mesh.wide after refit_wide_vertices: each slot's
