@@ -203,10 +203,11 @@ public:
             if (old->has_duplicates())
                 throw std::invalid_argument("refit and update do not support trees that list triangles more than once "
                                             "(builder 'spatial_split'); rebuild instead");
-            // A refit only, of a float tree with its wide form: the wide form straight from the vertices, the
-            // binary form left for the first query that reads it (update/vertex_refit.hpp). Null when the
-            // slow path below must run instead.
-            std::shared_ptr<const VertexRefitMap> map = repair ? nullptr : vertex_map(*old, faces, nv, f);
+            // A float tree with its wide form refits from the vertices (update/vertex_refit.hpp): a refit only
+            // rewrites the wide form and leaves the binary form to the first query that reads it; an update
+            // refits both (its policy measures the binary tree) and makes triangles only to rebuild. Null when
+            // the slow path below must run instead.
+            std::shared_ptr<const VertexRefitMap> map = vertex_map(*old, faces, nv, f);
             std::span<const float> xyz;
             if (map) xyz = float_vertices(vertices, v, nv, p);
             // A bad vertex (or too few for the faces) is reported by the slow path, in its own words.
@@ -258,7 +259,17 @@ public:
                     policy_.emplace(old->mesh, config);
                 }
                 policy_->set_ray_ms(ray_ms);  // the caller's ray time may change every frame: not a new reference
-                report = update<T>(state->mesh, tris, *policy_, p);
+                if constexpr (std::is_same_v<T, float>) {
+                    if (map)
+                        report = update_vertices(
+                            state->mesh, *map, xyz, nf,
+                            [&](std::size_t i) { return std::array<std::int64_t, 3>{f(i, 0), f(i, 1), f(i, 2)}; },
+                            *policy_, p);
+                    else
+                        report = update<T>(state->mesh, tris, *policy_, p);
+                } else {
+                    report = update<T>(state->mesh, tris, *policy_, p);
+                }
                 if (report.action != UpdateAction::refit) state->topology = MeshState<T>::next_topology();
                 if (report.action == UpdateAction::full_rebuild)
                     state->rebuilt_with = report.rebuilt_with_quality ? *config.quality_rebuild : config.rebuild;

@@ -3,6 +3,7 @@
 // canonicalises zero-area faces as make_triangles does, and refuses bad input before changing anything.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <cmath>
@@ -287,6 +288,42 @@ TEST(VertexRefit, MapRefusesWhatItCannotServe) {
     const MeshBvh<float> split = build_mesh_bvh<float>(triangles_of(flat(sv), sf), sbvh);
     ASSERT_GT(split.triangles.size(), sf.size());
     EXPECT_THROW((void)map_of(split, sv.size(), sf), std::invalid_argument);
+}
+
+TEST(VertexRefit, UpdateFromVerticesEqualsUpdateFromTriangles) {
+    // The policy on a vertex refit decides and rebuilds as on a refit from triangles: the same actions, costs
+    // and trees, frame after frame, with the map made again after each rebuild.
+    const IndexedMesh m = degenerate_mix(5);
+    const std::vector<float> xyz = flat(m.vertices);
+    auto face = [&](std::size_t i) { return m.faces[i]; };
+    MeshBvh<float> a = build_mesh_bvh<float>(triangles_of(xyz, m.faces));
+    MeshBvh<float> b = a;
+    UpdatePolicy<float>::Config config;
+    config.refit_threshold = 1.05;
+    UpdatePolicy<float> pa(a, config), pb(b, config);
+    VertexRefitMap map = map_of(a, m.vertices.size(), m.faces);
+    std::mt19937 rng(2);
+    std::vector<UpdateAction> actions;
+    for (int frame = 0; frame < 7; ++frame) {
+        std::vector<float> v = moved(xyz, 0.01f * float(frame), std::uint32_t(frame));
+        if (frame == 2 || frame == 5)  // a local crumple: the vertices near one point thrown about
+            for (std::size_t i = 0; i < v.size(); i += 3)
+                if (xyz[i] > 0.75f)
+                    for (std::size_t a = 0; a < 3; ++a) v[i + a] += std::uniform_real_distribution<float>(-0.6f, 0.6f)(rng);
+        if (frame == 4)  // every vertex somewhere else
+            for (std::size_t i = 0; i < v.size(); ++i) v[i] = std::uniform_real_distribution<float>(-1.0f, 1.0f)(rng);
+        const UpdateReport ra = update_vertices(a, map, v, m.faces.size(), face, pa);
+        const UpdateReport rb = update<float>(b, triangles_of(v, m.faces), pb);
+        ASSERT_EQ(ra.action, rb.action) << "frame " << frame;
+        ASSERT_EQ(ra.cost_after_refit, rb.cost_after_refit) << "frame " << frame;
+        ASSERT_EQ(ra.cost_after, rb.cost_after) << "frame " << frame;
+        expect_same_mesh(a, b);
+        actions.push_back(ra.action);
+        if (ra.action != UpdateAction::refit) map = map_of(a, m.vertices.size(), m.faces);
+    }
+    EXPECT_NE(std::find(actions.begin(), actions.end(), UpdateAction::refit), actions.end());
+    EXPECT_NE(std::find(actions.begin(), actions.end(), UpdateAction::full_rebuild), actions.end());
+    EXPECT_NE(std::find(actions.begin(), actions.end(), UpdateAction::partial_rebuild), actions.end());
 }
 
 TEST(VertexRefitShared, Dragon) {

@@ -406,12 +406,12 @@ bool partial_rebuild(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, const 
 
 }  // namespace detail
 
-// Moves `mesh` to `tris` (the new triangles, in the caller's order, as refit takes them) and repairs the
-// tree as `policy` decides (see the header comment); after a rebuild, policy records the new tree.
-// Threads: the pool's, or the caller's alone when pool is null.
-template <class T>
-UpdateReport update(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, UpdatePolicy<T>& policy,
-                    ThreadPool* pool = nullptr) {
+namespace detail {
+// update's body: refit_mesh() moves both forms of the mesh; moved() returns the moved triangles in the caller's
+// order (a span), called only when a rebuild needs them.
+template <class T, class Refit, class Moved>
+UpdateReport update_with(MeshBvh<T>& mesh, Refit&& refit_mesh, Moved&& moved, UpdatePolicy<T>& policy,
+                         ThreadPool* pool) {
     using clock = std::chrono::steady_clock;
     auto ms = [](clock::time_point a, clock::time_point b) {
         return std::chrono::duration<double, std::milli>(b - a).count();
@@ -419,7 +419,7 @@ UpdateReport update(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, UpdateP
     UpdateReport report;
     report.cost_before = policy.build_cost();
     const auto t0 = clock::now();
-    refit<T>(mesh, tris, pool);
+    refit_mesh();
     const auto t1 = clock::now();
     std::vector<double> terms(mesh.bvh.nodes.size());
     report.cost_after_refit = report.cost_after = policy.measure(mesh.bvh, terms, pool);
@@ -438,8 +438,9 @@ UpdateReport update(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, UpdateP
         return report;
     }
 
+    const std::span<const Triangle<T>> tris = moved();
     const bool partial =
-        growth < config.rebuild_threshold && detail::partial_rebuild(mesh, tris, policy, terms, report, pool);
+        growth < config.rebuild_threshold && partial_rebuild(mesh, tris, policy, terms, report, pool);
     MeshBvh<T> rebuilt;
     if (partial) {
         report.action = UpdateAction::partial_rebuild;
@@ -472,6 +473,16 @@ UpdateReport update(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, UpdateP
     if (!report.rebuild_discarded) report.cost_after = policy.build_cost();
     report.measure_ms += ms(t3, clock::now());
     return report;
+}
+}  // namespace detail
+
+// Moves `mesh` to `tris` (the new triangles, in the caller's order, as refit takes them) and repairs the
+// tree as `policy` decides (see the header comment); after a rebuild, policy records the new tree.
+// Threads: the pool's, or the caller's alone when pool is null.
+template <class T>
+UpdateReport update(MeshBvh<T>& mesh, std::span<const Triangle<T>> tris, UpdatePolicy<T>& policy,
+                    ThreadPool* pool = nullptr) {
+    return detail::update_with(mesh, [&] { refit<T>(mesh, tris, pool); }, [&] { return tris; }, policy, pool);
 }
 
 }  // namespace boxwood

@@ -36,6 +36,7 @@
 #include "boxwood/primitive/triangle.hpp"
 #include "boxwood/primitive/triangle_block.hpp"
 #include "boxwood/simd/cpu.hpp"
+#include "boxwood/update/policy.hpp"
 #include "boxwood/update/refit.hpp"
 #include "boxwood/wide_mesh_bvh.hpp"
 
@@ -347,6 +348,31 @@ inline void refit_vertices(MeshBvh<float>& mesh, const VertexRefitMap& map, std:
                            ThreadPool* pool = nullptr) {
     refit_wide_vertices(mesh.wide, map, xyz, pool);
     refit_binary_from_wide(mesh, map, pool);
+}
+
+// update(mesh, make_triangles(vertices, faces), policy) with the refit done from the vertices (both forms, as
+// refit_vertices): the triangles are made only when the policy rebuilds. face(i) as make_vertex_refit_map
+// takes it, the faces the map was made from. After a partial or full rebuild (report.action) the tree has a
+// new topology: make a new map before the next vertex refit. Throws as refit_vertices, before changing
+// anything.
+template <class FaceAt>
+UpdateReport update_vertices(MeshBvh<float>& mesh, const VertexRefitMap& map, std::span<const float> xyz,
+                             std::size_t face_count, FaceAt&& face, UpdatePolicy<float>& policy, ThreadPool* pool = nullptr) {
+    detail::check_vertex_refit(mesh.wide, map, xyz, pool);
+    std::vector<Triangle<float>> tris;
+    return detail::update_with(
+        mesh,
+        [&] {
+            detail::refit_wide_vertices_checked(mesh.wide, map, xyz, pool);
+            refit_binary_from_wide(mesh, map, pool);
+        },
+        [&] {
+            tris = make_triangles<float>(
+                xyz.size() / 3, [&](std::size_t i) { return std::array<float, 3>{xyz[3 * i], xyz[3 * i + 1], xyz[3 * i + 2]}; },
+                face_count, face, pool);
+            return std::span<const Triangle<float>>(tris);
+        },
+        policy, pool);
 }
 
 }  // namespace boxwood
