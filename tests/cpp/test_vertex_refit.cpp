@@ -110,7 +110,11 @@ TEST(VertexRefit, EqualsRefitFromTriangles) {
             const MeshBvh<float> built = build_mesh_bvh<float>(triangles_of(xyz, m.faces), {}, p);
             const VertexRefitMap map = map_of(built, m.vertices.size(), m.faces);
             ASSERT_EQ(map.max_vertex, m.vertices.size() - 1);  // the last vertex is read (in bounds: ASan)
-            MeshBvh<float> mesh = built, want = built;
+            ASSERT_FALSE(map.top.empty());  // the collapse's layout: subtrees swept one by one
+            VertexRefitMap unplanned = map;  // the other path: leaves first, then the inner slots
+            unplanned.subtrees.clear();
+            unplanned.top.clear();
+            MeshBvh<float> mesh = built, want = built, other = built;
             for (int frame = 0; frame < 4; ++frame) {
                 // Frame 0 is the mesh as built; then larger and larger motions, and an affine one.
                 std::vector<float> v = frame == 0 ? xyz : moved(xyz, 0.05f * float(frame), std::uint32_t(frame));
@@ -119,6 +123,8 @@ TEST(VertexRefit, EqualsRefitFromTriangles) {
                 refit<float>(want, triangles_of(v, m.faces), p);
                 refit_vertices(mesh, map, v, p);
                 expect_same_mesh(mesh, want);
+                refit_vertices(other, unplanned, v, p);
+                expect_same_mesh(other, want);
             }
         }
     }

@@ -56,12 +56,70 @@ struct VertexRefitMap {
     std::vector<std::uint32_t> slots;
     // The largest vertex index any face uses: a refit needs more vertices than this.
     std::uint32_t max_vertex = 0;
+    // The wide tree's node count, and its nodes as the refit's tasks: each subtree hanging at a fixed depth,
+    // whose descendants fill the contiguous range [begin, end) of the node array (the collapse allocates a
+    // node's children together, after it, then their subtrees), is swept backwards by one thread, children
+    // before parents, with its blocks; then `top`, the nodes above them, children before parents. Empty
+    // subtrees and top: the layout is another, and the refit fills the leaves and then sweeps the inner slots.
+    struct Subtree {
+        std::uint32_t node, begin, end;
+    };
+    std::size_t node_count = 0;
+    std::vector<Subtree> subtrees;
+    std::vector<std::uint32_t> top;
 
     [[nodiscard]] bool empty() const { return faces.empty(); }
     [[nodiscard]] std::size_t bytes() const {
         return faces.size() * sizeof(faces[0]) + slots.size() * sizeof(std::uint32_t);
     }
 };
+
+namespace detail {
+// VertexRefitMap's subtrees and top for `wide`, or neither when some subtree's descendants are not one
+// contiguous range after it.
+inline void plan_wide_refit(const WideMeshBvh<WideNode<8>>& wide, VertexRefitMap& map) {
+    const std::size_t n = wide.nodes.size();
+    map.node_count = n;
+    map.subtrees.clear();
+    map.top.clear();
+    auto inner_children = [&](std::uint32_t i, auto&& f) {
+        for (const std::uint32_t w : wide.nodes[i].child)
+            if (w != wide::empty_child && !wide::is_leaf(w)) f(w);
+    };
+    // Descendant counts and index ranges, children first (every child after its parent, or no plan).
+    std::vector<std::uint32_t> count(n, 0), lo(n, std::numeric_limits<std::uint32_t>::max()), hi(n, 0);
+    for (std::size_t i = n; i-- > 0;) {
+        bool ordered = true;
+        inner_children(std::uint32_t(i), [&](std::uint32_t w) {
+            if (w <= i || w >= n) ordered = false;
+            else {
+                count[i] += count[w] + 1;
+                lo[i] = std::min({lo[i], w, lo[w]});
+                hi[i] = std::max({hi[i], w, count[w] ? hi[w] : w});
+            }
+        });
+        if (!ordered) return;
+    }
+    // Pre-order down to the split depth: the nodes at it (with descendants) are tasks, those above are top.
+    constexpr std::size_t split_depth = 3;
+    std::vector<std::uint32_t> top;
+    std::vector<std::pair<std::uint32_t, std::size_t>> stack{{0, 0}};
+    std::vector<VertexRefitMap::Subtree> subtrees;
+    while (!stack.empty()) {
+        const auto [i, depth] = stack.back();
+        stack.pop_back();
+        if (depth == split_depth && count[i] > 0) {
+            if (hi[i] - lo[i] + 1 != count[i]) return;  // not one range: no plan
+            subtrees.push_back({i, lo[i], hi[i] + 1});
+            continue;
+        }
+        top.push_back(i);
+        inner_children(i, [&](std::uint32_t w) { stack.push_back({w, depth + 1}); });
+    }
+    map.subtrees = std::move(subtrees);
+    map.top.assign(top.rbegin(), top.rend());  // reverse pre-order: children before parents
+}
+}  // namespace detail
 
 // The map for `mesh` (float, its wide form built) and the faces it was built from: face(id) returns face id
 // as three signed 64-bit indices into vertex_count vertices (make_triangles' accessor). Throws InputError
@@ -128,6 +186,7 @@ template <class FaceAt>
     }
     if (covered != slot_count)
         throw std::logic_error("the wide form does not hold every triangle of the binary tree (call refresh_wide)");
+    detail::plan_wide_refit(mesh.wide, map);
     return map;
 }
 
@@ -167,7 +226,8 @@ inline std::size_t first_non_finite_vertex(const float* v, std::size_t count, Th
 // finite, enough for every face.
 inline void check_vertex_refit(const WideMeshBvh<WideNode<8>>& wide, const VertexRefitMap& map,
                                std::span<const float> xyz, ThreadPool* pool) {
-    if (map.faces.size() != wide.blocks.size() * TriangleBlock::lanes || map.slots.size() != map.faces.size())
+    if (map.faces.size() != wide.blocks.size() * TriangleBlock::lanes || map.slots.size() != map.faces.size() ||
+        map.node_count != wide.nodes.size())
         throw std::invalid_argument("the vertex refit map was made for another tree");
     if (xyz.size() % 3 != 0) throw InputError("vertices", InputError::npos, "vertices must hold 3 floats each");
     const std::size_t count = xyz.size() / 3;
@@ -280,33 +340,61 @@ inline void refit_wide_vertices_checked(WideMeshBvh<WideNode<8>>& wide, const Ve
     alignas(16) const float last[4] = {xyz[3 * count - 3], xyz[3 * count - 2], xyz[3 * count - 1], 0.0f};
     const VertexRows rows{xyz.data(), std::uint32_t(count - 1), last};
 #endif
+    // Node i's inner slots from its children's slots.
+    auto inner_slots = [nodes](std::size_t i) {
+        WideNode<8>& node = nodes[i];
+        for (std::size_t l = 0; l < 8; ++l) {
+            const std::uint32_t w = node.child[l];
+            if (w != wide::empty_child && !wide::is_leaf(w)) node.set_box(l, slot_union(nodes[w]));
+        }
+    };
+    // Node i's leaf slots from the vertices.
+    auto leaf_slots = [&](std::size_t i) {
+        WideNode<8>& node = nodes[i];
+        for (std::size_t l = 0; l < 8; ++l) {
+            const std::uint32_t w = node.child[l];
+            if (w == wide::empty_child || !wide::is_leaf(w)) continue;
+            const std::uint32_t first = wide::leaf_first(w), end = first + wide::leaf_count(w);
+#if BOXWOOD_X86
+            __m128 lo = _mm_set1_ps(std::numeric_limits<float>::infinity()), hi = _mm_sub_ps(_mm_setzero_ps(), lo);
+            for (std::uint32_t k = first; k < end; ++k)
+                fill_block_sse(blocks[k], faces + std::size_t(k) * TriangleBlock::lanes, rows, lo, hi);
+            alignas(16) float lo4[4], hi4[4];
+            _mm_store_ps(lo4, lo);
+            _mm_store_ps(hi4, hi);
+            node.set_box(l, {{lo4[0], lo4[1], lo4[2]}, {hi4[0], hi4[1], hi4[2]}});
+#else
+            Aabb<float> box;
+            for (std::uint32_t k = first; k < end; ++k)
+                fill_block_scalar(blocks[k], faces + std::size_t(k) * TriangleBlock::lanes, xyz.data(), box);
+            node.set_box(l, box);
+#endif
+        }
+    };
+    if (!map.top.empty()) {
+        // Each subtree by one thread: its leaf slots forwards (the blocks and the map in memory order), then
+        // its inner slots backwards while its nodes are in cache. Then the few nodes above the subtrees.
+        parallel_for(pool, 0, map.subtrees.size(), 1, [&](std::size_t b, std::size_t e) {
+            for (std::size_t t = b; t < e; ++t) {
+                const VertexRefitMap::Subtree& r = map.subtrees[t];
+                leaf_slots(r.node);
+                for (std::uint32_t i = r.begin; i < r.end; ++i) leaf_slots(i);
+                for (std::uint32_t i = r.end; i-- > r.begin;) inner_slots(i);
+                inner_slots(r.node);
+            }
+        });
+        for (const std::uint32_t i : map.top) {
+            leaf_slots(i);
+            inner_slots(i);
+        }
+        return;
+    }
     std::atomic<bool> ordered{true};
     parallel_for(pool, 0, wide.nodes.size(), 1 << 8, [&](std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i) {
-            WideNode<8>& node = nodes[i];
-            for (std::size_t l = 0; l < 8; ++l) {
-                const std::uint32_t w = node.child[l];
-                if (w == wide::empty_child) continue;
-                if (!wide::is_leaf(w)) {
-                    if (w <= i) ordered.store(false, std::memory_order_relaxed);
-                    continue;
-                }
-                const std::uint32_t first = wide::leaf_first(w), end = first + wide::leaf_count(w);
-#if BOXWOOD_X86
-                __m128 lo = _mm_set1_ps(std::numeric_limits<float>::infinity()), hi = _mm_sub_ps(_mm_setzero_ps(), lo);
-                for (std::uint32_t k = first; k < end; ++k)
-                    fill_block_sse(blocks[k], faces + std::size_t(k) * TriangleBlock::lanes, rows, lo, hi);
-                alignas(16) float lo4[4], hi4[4];
-                _mm_store_ps(lo4, lo);
-                _mm_store_ps(hi4, hi);
-                node.set_box(l, {{lo4[0], lo4[1], lo4[2]}, {hi4[0], hi4[1], hi4[2]}});
-#else
-                Aabb<float> box;
-                for (std::uint32_t k = first; k < end; ++k)
-                    fill_block_scalar(blocks[k], faces + std::size_t(k) * TriangleBlock::lanes, xyz.data(), box);
-                node.set_box(l, box);
-#endif
-            }
+            for (const std::uint32_t w : nodes[i].child)
+                if (w != wide::empty_child && !wide::is_leaf(w) && w <= i) ordered.store(false, std::memory_order_relaxed);
+            leaf_slots(i);
         }
     });
     refit_wide_inner(wide, ordered);
