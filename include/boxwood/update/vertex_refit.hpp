@@ -48,9 +48,11 @@ namespace boxwood {
 
 // What a vertex refit needs of a tree and its faces, in the wide form's block order.
 struct VertexRefitMap {
-    // Block k's lane l: the vertex indices of its face at faces[4k + l]; a padding lane repeats lane 0's
-    // first vertex three times.
-    std::vector<std::array<std::uint32_t, 3>> faces;
+    // Block k's lane l: where its face's vertices start in the float array (3 i for vertex i), at
+    // corners[4k + l]; a padding lane repeats lane 0's first vertex three times.
+    std::vector<std::array<std::uint32_t, 3>> corners;
+    // Block k's real (not padding) lanes, bit l for lane l.
+    std::vector<std::uint8_t> lanes;
     // Block k's lane l: the binary slot (index into MeshBvh::triangles) holding the same triangle, or
     // invalid_id for a padding lane. Every slot appears exactly once.
     std::vector<std::uint32_t> slots;
@@ -68,9 +70,9 @@ struct VertexRefitMap {
     std::vector<Subtree> subtrees;
     std::vector<std::uint32_t> top;
 
-    [[nodiscard]] bool empty() const { return faces.empty(); }
+    [[nodiscard]] bool empty() const { return corners.empty(); }
     [[nodiscard]] std::size_t bytes() const {
-        return faces.size() * sizeof(faces[0]) + slots.size() * sizeof(std::uint32_t);
+        return corners.size() * sizeof(corners[0]) + lanes.size() + slots.size() * sizeof(std::uint32_t);
     }
 };
 
@@ -135,8 +137,8 @@ template <class FaceAt>
         throw InputError("faces", InputError::npos,
                          "refit got " + std::to_string(face_count) + " faces for a mesh of " +
                              std::to_string(mesh.triangles.size()));
-    if (vertex_count > std::size_t{invalid_id})
-        throw InputError("vertices", InputError::npos, "too many vertices for a vertex refit (limit 2^32 - 1)");
+    if (vertex_count > std::size_t{invalid_id} / 3)
+        throw InputError("vertices", InputError::npos, "too many vertices for a vertex refit (limit (2^32 - 1) / 3)");
     const std::size_t slot_count = mesh.bvh.prim_ids.size();
     std::vector<std::uint32_t> slot_of(face_count, invalid_id);
     for (std::size_t s = 0; s < slot_count; ++s) {
@@ -158,7 +160,8 @@ template <class FaceAt>
     }
     VertexRefitMap map;
     const std::size_t lanes = mesh.wide.blocks.size() * TriangleBlock::lanes;
-    map.faces.resize(lanes);
+    map.corners.resize(lanes);
+    map.lanes.assign(mesh.wide.blocks.size(), 0);
     map.slots.resize(lanes);
     std::vector<bool> seen(slot_count, false);
     std::size_t covered = 0;
@@ -169,16 +172,17 @@ template <class FaceAt>
             const std::size_t at = k * TriangleBlock::lanes + l;
             if (id == invalid_id) {
                 if (l == 0) throw std::logic_error("a wide block without a triangle in lane 0 (call refresh_wide)");
-                const std::uint32_t v = map.faces[at - l][0];
-                map.faces[at] = {v, v, v};
+                const std::uint32_t v = map.corners[at - l][0];
+                map.corners[at] = {v, v, v};
                 map.slots[at] = invalid_id;
                 continue;
             }
             if (id >= face_count || seen[slot_of[id]])
                 throw std::logic_error("the wide form does not hold the binary tree's triangles once each (call refresh_wide)");
             const std::array<std::int64_t, 3> f = face(id);
-            map.faces[at] = {std::uint32_t(f[0]), std::uint32_t(f[1]), std::uint32_t(f[2])};
-            map.max_vertex = std::max({map.max_vertex, map.faces[at][0], map.faces[at][1], map.faces[at][2]});
+            map.corners[at] = {3 * std::uint32_t(f[0]), 3 * std::uint32_t(f[1]), 3 * std::uint32_t(f[2])};
+            map.max_vertex = std::max({map.max_vertex, std::uint32_t(f[0]), std::uint32_t(f[1]), std::uint32_t(f[2])});
+            map.lanes[k] = std::uint8_t(map.lanes[k] | (1u << l));
             map.slots[at] = slot_of[id];
             seen[slot_of[id]] = true;
             ++covered;
@@ -226,8 +230,8 @@ inline std::size_t first_non_finite_vertex(const float* v, std::size_t count, Th
 // finite, enough for every face.
 inline void check_vertex_refit(const WideMeshBvh<WideNode<8>>& wide, const VertexRefitMap& map,
                                std::span<const float> xyz, ThreadPool* pool) {
-    if (map.faces.size() != wide.blocks.size() * TriangleBlock::lanes || map.slots.size() != map.faces.size() ||
-        map.node_count != wide.nodes.size())
+    if (map.corners.size() != wide.blocks.size() * TriangleBlock::lanes || map.slots.size() != map.corners.size() ||
+        map.lanes.size() != wide.blocks.size() || map.node_count != wide.nodes.size())
         throw std::invalid_argument("the vertex refit map was made for another tree");
     if (xyz.size() % 3 != 0) throw InputError("vertices", InputError::npos, "vertices must hold 3 floats each");
     const std::size_t count = xyz.size() / 3;
@@ -261,16 +265,16 @@ inline void canonicalise_lanes(TriangleBlock& block, unsigned mask) {
 }
 
 // One block from the vertices, lane by lane (the portable form); `box` grows by its real lanes.
-[[gnu::always_inline]] inline void fill_block_scalar(TriangleBlock& block, const std::array<std::uint32_t, 3>* faces,
-                                                     const float* v, Aabb<float>& box) {
-    auto vertex = [v](std::uint32_t i) { return Vec3<float>{v[3 * i], v[3 * i + 1], v[3 * i + 2]}; };
+[[gnu::always_inline]] inline void fill_block_scalar(TriangleBlock& block, const std::array<std::uint32_t, 3>* corners,
+                                                     unsigned real, const float* v, Aabb<float>& box) {
+    auto vertex = [v](std::uint32_t at) { return Vec3<float>{v[at], v[at + 1], v[at + 2]}; };
     Triangle<float> first{};
     for (std::size_t l = 0; l < TriangleBlock::lanes; ++l) {
-        if (block.prim[l] == invalid_id) {
+        if (!(real >> l & 1u)) {
             block.set_points(l, {first.p0, first.p0, first.p0});
             continue;
         }
-        Triangle<float> t{vertex(faces[l][0]), vertex(faces[l][1]), vertex(faces[l][2])};
+        Triangle<float> t{vertex(corners[l][0]), vertex(corners[l][1]), vertex(corners[l][2])};
         if (is_degenerate(t)) t = canonical_degenerate(t);
         if (l == 0) first = t;
         block.set_points(l, t);
@@ -283,9 +287,9 @@ inline void canonicalise_lanes(TriangleBlock& block, unsigned mask) {
 // bytes, so the last vertex is read from a padded copy (`last`) rather than past the caller's array.
 struct VertexRows {
     const float* v;
-    std::uint32_t tail;  // the index of the last vertex
+    std::uint32_t tail;  // where the last vertex starts (3 (count - 1))
     const float* last;   // its three floats and a fourth
-    [[gnu::always_inline]] __m128 load(std::uint32_t i) const { return _mm_loadu_ps(i < tail ? v + 3 * std::size_t(i) : last); }
+    [[gnu::always_inline]] __m128 load(std::uint32_t at) const { return _mm_loadu_ps(at < tail ? v + at : last); }
 };
 
 // The lanes whose triangle is certainly not zero-area, as a mask. A lane is kept out (left to the exact test)
@@ -310,11 +314,12 @@ struct VertexRows {
 }
 
 // One block from the vertices; lo/hi grow by its lanes (padding lanes repeat a point of lane 0).
-[[gnu::always_inline]] inline void fill_block_sse(TriangleBlock& block, const std::array<std::uint32_t, 3>* faces,
-                                                  const VertexRows& rows, __m128& lo, __m128& hi) {
+[[gnu::always_inline]] inline void fill_block_sse(TriangleBlock& block, const std::array<std::uint32_t, 3>* corners,
+                                                  unsigned real, const VertexRows& rows, __m128& lo, __m128& hi) {
     __m128 p[3][3];
     for (std::size_t k = 0; k < 3; ++k) {
-        __m128 a = rows.load(faces[0][k]), b = rows.load(faces[1][k]), c = rows.load(faces[2][k]), d = rows.load(faces[3][k]);
+        __m128 a = rows.load(corners[0][k]), b = rows.load(corners[1][k]), c = rows.load(corners[2][k]),
+               d = rows.load(corners[3][k]);
         lo = _mm_min_ps(lo, _mm_min_ps(_mm_min_ps(a, b), _mm_min_ps(c, d)));
         hi = _mm_max_ps(hi, _mm_max_ps(_mm_max_ps(a, b), _mm_max_ps(c, d)));
         _MM_TRANSPOSE4_PS(a, b, c, d);  // a, b, c: the x, y, z rows of vertex k
@@ -323,8 +328,6 @@ struct VertexRows {
         _mm_store_ps(block.p[k][1], b);
         _mm_store_ps(block.p[k][2], c);
     }
-    const __m128i ids = _mm_load_si128(reinterpret_cast<const __m128i*>(block.prim));
-    const unsigned real = ~unsigned(_mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(ids, _mm_set1_epi32(-1))))) & 15u;
     if (const unsigned unsure = real & ~surely_proper(p)) canonicalise_lanes(block, unsure);
 }
 #endif
@@ -334,11 +337,12 @@ inline void refit_wide_vertices_checked(WideMeshBvh<WideNode<8>>& wide, const Ve
                                         std::span<const float> xyz, ThreadPool* pool) {
     WideNode<8>* nodes = wide.nodes.data();
     TriangleBlock* blocks = wide.blocks.data();
-    const std::array<std::uint32_t, 3>* faces = map.faces.data();
+    const std::array<std::uint32_t, 3>* corners = map.corners.data();
+    const std::uint8_t* real = map.lanes.data();
 #if BOXWOOD_X86
     const std::size_t count = xyz.size() / 3;
     alignas(16) const float last[4] = {xyz[3 * count - 3], xyz[3 * count - 2], xyz[3 * count - 1], 0.0f};
-    const VertexRows rows{xyz.data(), std::uint32_t(count - 1), last};
+    const VertexRows rows{xyz.data(), std::uint32_t(3 * (count - 1)), last};
 #endif
     // Node i's inner slots from its children's slots.
     auto inner_slots = [nodes](std::size_t i) {
@@ -358,7 +362,7 @@ inline void refit_wide_vertices_checked(WideMeshBvh<WideNode<8>>& wide, const Ve
 #if BOXWOOD_X86
             __m128 lo = _mm_set1_ps(std::numeric_limits<float>::infinity()), hi = _mm_sub_ps(_mm_setzero_ps(), lo);
             for (std::uint32_t k = first; k < end; ++k)
-                fill_block_sse(blocks[k], faces + std::size_t(k) * TriangleBlock::lanes, rows, lo, hi);
+                fill_block_sse(blocks[k], corners + std::size_t(k) * TriangleBlock::lanes, real[k], rows, lo, hi);
             alignas(16) float lo4[4], hi4[4];
             _mm_store_ps(lo4, lo);
             _mm_store_ps(hi4, hi);
@@ -366,7 +370,7 @@ inline void refit_wide_vertices_checked(WideMeshBvh<WideNode<8>>& wide, const Ve
 #else
             Aabb<float> box;
             for (std::uint32_t k = first; k < end; ++k)
-                fill_block_scalar(blocks[k], faces + std::size_t(k) * TriangleBlock::lanes, xyz.data(), box);
+                fill_block_scalar(blocks[k], corners + std::size_t(k) * TriangleBlock::lanes, real[k], xyz.data(), box);
             node.set_box(l, box);
 #endif
         }
