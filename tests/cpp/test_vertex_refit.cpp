@@ -84,6 +84,17 @@ IndexedMesh degenerate_mix(int subdivisions) {
     return m;
 }
 
+// A mesh, its flat vertices, its tree and the tree's vertex refit map.
+struct Refittable {
+    IndexedMesh m;
+    std::vector<float> xyz;
+    MeshBvh<float> mesh;
+    VertexRefitMap map;
+    explicit Refittable(IndexedMesh in)
+        : m(std::move(in)), xyz(flat(m.vertices)), mesh(build_mesh_bvh<float>(triangles_of(xyz, m.faces))),
+          map(map_of(mesh, m.vertices.size(), m.faces)) {}
+};
+
 // The midpoint faces move off their line under a non-linear motion; an affine one keeps them collinear only
 // up to rounding. Either way the refits must agree.
 void expect_same_mesh(const MeshBvh<float>& got, const MeshBvh<float>& want) {
@@ -148,11 +159,12 @@ TEST(VertexRefit, ZeroAreaLanesAndPaddingAreCovered) {
 }
 
 TEST(VertexRefit, WideOnlyLeavesTheBinaryFormAndTraces) {
-    const IndexedMesh m = degenerate_mix(5);
-    const std::vector<float> xyz = flat(m.vertices);
-    MeshBvh<float> mesh = build_mesh_bvh<float>(triangles_of(xyz, m.faces));
+    Refittable r(degenerate_mix(5));
+    const IndexedMesh& m = r.m;
+    const std::vector<float>& xyz = r.xyz;
+    const VertexRefitMap& map = r.map;
+    MeshBvh<float>& mesh = r.mesh;
     const MeshBvh<float> built = mesh;
-    const VertexRefitMap map = map_of(mesh, m.vertices.size(), m.faces);
     const std::vector<float> v = moved(xyz, 0.1f, 3);
     const std::vector<Triangle<float>> tris = triangles_of(v, m.faces);
     refit_wide_vertices(mesh.wide, map, v);
@@ -226,11 +238,11 @@ TEST(VertexRefit, FilterNeverPassesAZeroAreaTriangle) {
 #endif
 
 TEST(VertexRefit, BadVerticesChangeNothing) {
-    const IndexedMesh m = make_sphere(4);
-    const std::vector<float> xyz = flat(m.vertices);
-    MeshBvh<float> mesh = build_mesh_bvh<float>(triangles_of(xyz, m.faces));
+    Refittable r(make_sphere(4));
+    const std::vector<float>& xyz = r.xyz;
+    const VertexRefitMap& map = r.map;
+    MeshBvh<float>& mesh = r.mesh;
     const MeshBvh<float> built = mesh;
-    const VertexRefitMap map = map_of(mesh, m.vertices.size(), m.faces);
     for (const float bad : {std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity()}) {
         std::vector<float> v = moved(xyz, 0.1f, 1);
         v[3 * 17 + 1] = bad;
@@ -315,7 +327,8 @@ TEST(VertexRefit, UpdateFromVerticesEqualsUpdateFromTriangles) {
         if (frame == 2 || frame == 5)  // a local crumple: the vertices near one point thrown about
             for (std::size_t i = 0; i < v.size(); i += 3)
                 if (xyz[i] > 0.75f)
-                    for (std::size_t a = 0; a < 3; ++a) v[i + a] += std::uniform_real_distribution<float>(-0.6f, 0.6f)(rng);
+                    for (std::size_t axis = 0; axis < 3; ++axis)
+                        v[i + axis] += std::uniform_real_distribution<float>(-0.6f, 0.6f)(rng);
         if (frame == 4)  // every vertex somewhere else
             for (std::size_t i = 0; i < v.size(); ++i) v[i] = std::uniform_real_distribution<float>(-1.0f, 1.0f)(rng);
         const UpdateReport ra = update_vertices(a, map, v, m.faces.size(), face, pa);
