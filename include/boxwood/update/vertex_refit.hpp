@@ -6,7 +6,7 @@
 // order: it gathers them into leaf order (a scattered read, 31 MB for the 0.9M-triangle dragon), recomputes
 // the binary boxes from them, then fills the wide form's blocks from them again. The wide form is what ray
 // and closest-point queries read, and it can be refitted on its own with far less traffic: a VertexRefitMap,
-// made once per tree, lists each block lane's three vertex indices in block order, so refit_wide_vertices
+// made once per tree, lists each block lane's three vertex offsets in block order, so refit_wide_vertices
 // reads the map in order and the vertices (12 bytes each, shared by about six triangles of a closed mesh, so
 // mostly from cache), and writes each block once. For the dragon on two cores that is about a third of the
 // time of the full refit.
@@ -60,9 +60,10 @@ struct VertexRefitMap {
     std::uint32_t max_vertex = 0;
     // The wide tree's node count, and its nodes as the refit's tasks: each subtree hanging at a fixed depth,
     // whose descendants fill the contiguous range [begin, end) of the node array (the collapse allocates a
-    // node's children together, after it, then their subtrees), is swept backwards by one thread, children
-    // before parents, with its blocks; then `top`, the nodes above them, children before parents. Empty
-    // subtrees and top: the layout is another, and the refit fills the leaves and then sweeps the inner slots.
+    // node's children together, after it, then their subtrees), is refitted by one thread, its leaf slots
+    // forwards and then its inner slots backwards (children before parents); then `top`, the nodes above
+    // them, children before parents. Empty subtrees and top: the layout is another, and the refit fills the
+    // leaves and then sweeps the inner slots.
     struct Subtree {
         std::uint32_t node, begin, end;
     };
