@@ -85,7 +85,9 @@ inline std::vector<std::pair<std::string, std::vector<Aabb<float>>>> collapse_in
     std::vector<std::pair<std::string, std::vector<Aabb<float>>>> inputs;
     for (const auto& [name, tris] : degenerate_sets()) inputs.push_back({name, boxes_of(tris)});
     inputs.push_back({"one", boxes_of<float>({tri_at({1, 2, 3}, 1)})});
-    inputs.push_back({"soup 70000", boxes_of(make_soup(70000, 17))});
+    // A quarter of it under a sanitizer (PLOC's collapse test took 4 minutes there), still past the builders'
+    // parallel grains (4096 primitives), so their parallel paths still run.
+    inputs.push_back({"soup 70000", boxes_of(make_soup(sanitized_scale(70000), 17))});
     inputs.push_back({"sphere", boxes_of(make_sphere(6).triangles())});
     return inputs;
 }
