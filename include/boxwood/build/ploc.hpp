@@ -221,15 +221,19 @@ private:
 
     static constexpr std::size_t nearest_grain = 1024;
 
-    // The nearest neighbour of each cluster i in [b, e) among [i - r, i + r]: smallest merged surface area,
-    // ties to the lower index. Each pair's distance is computed once and offered to both clusters (Meister
+    // The nearest neighbour of each cluster i in [b, e) among [i - r, i + r]: smallest merged surface area;
+    // between equal areas the nearer in index, and between the two at one distance d the pair (i - d, i) or
+    // (i, i + d) whose lower index is even, or when both are, the lower. That is the order of the pairs
+    // (a, b), a < b, by (area, b - a, a odd, a), the same from both ends of a pair, so the least pair is
+    // always mutual; and where many areas tie (boxes whose centroids coincide) it pairs the clusters off,
+    // (0, 1), (2, 3)..., instead of chaining each to its left neighbour, one merge an iteration. Each pair's distance is computed once and offered to both clusters (Meister
     // & Bittner keep the same distances in shared memory). The loops run offset by offset: for offset k,
     // the pairs (i, i + k) of the whole window, so each pass reads the boxes at i and at i + k in order and
     // keeps the best so far from the right (for i) and from the left (for i + k) in arrays the vector
     // lanes update in place, and no pass reads back what the one before it is still storing. The window
     // starts r clusters before b so that the first clusters see their left neighbours. Ties: a cluster's
-    // right candidates come nearest first and keep the first of equals; its left candidates come nearest
-    // first too, i.e. by falling index, and take the last of equals; and left beats right on a tie.
+    // right and left candidates both come nearest first and keep the first of equals; then left and right
+    // are weighed as above.
     static void nearest(const Boxes& boxes, std::size_t count, std::size_t b, std::size_t e, std::size_t r,
                         std::uint32_t* nn) {
         const T *lo_x = boxes.c[0].get(), *lo_y = boxes.c[1].get(), *lo_z = boxes.c[2].get();
@@ -264,7 +268,7 @@ private:
                 const T ez = std::max(ahz[w], bhz[w]) - std::min(alz[w], blz[w]);
                 const T area = ex * ey + ey * ez + ez * ex;
                 const std::uint32_t to_right = -std::uint32_t(area < right_area[w]);
-                const std::uint32_t to_left = -std::uint32_t(area <= la[w]);
+                const std::uint32_t to_left = -std::uint32_t(area < la[w]);
                 right_area[w] = std::min(area, right_area[w]);
                 right_id[w] ^= (right_id[w] ^ (right_of + w)) & to_right;
                 la[w] = std::min(area, la[w]);
@@ -273,7 +277,13 @@ private:
         }
         for (std::size_t i = b; i < e; ++i) {
             const std::size_t w = i - base;
-            const bool take_left = i > 0 && (i + 1 == count || left_area[w] <= right_area[w]);
+            const std::size_t dl = i - left_id[w], dr = right_id[w] - i;
+            // At one distance d, the pairs' lower ends are i - d and i: for odd d the even one, for even d
+            // the lower (left).
+            const bool left_pair_first = dl < dr || (dl == dr && (dl % 2 == 0 || i % 2 == 1));
+            const bool take_left =
+                i > 0 && (i + 1 == count || left_area[w] < right_area[w] ||
+                          (!(right_area[w] < left_area[w]) && left_pair_first));
             nn[i] = take_left ? left_id[w] : right_id[w];
         }
     }
