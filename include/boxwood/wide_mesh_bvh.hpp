@@ -3,10 +3,12 @@
 // binary mesh BVH by the greedy collapse, with single-ray and batch queries that mirror traverse/batch.hpp.
 // Float only: double-precision meshes keep the binary path. A float MeshBvh (mesh_bvh.hpp) carries one of
 // these (WideNode<8>) and its ray queries use it.
+#include <algorithm>
 #include <atomic>
 #include <cstddef>
 #include <cstdint>
 #include <span>
+#include <string>
 #include <stdexcept>
 #include <type_traits>
 #include <vector>
@@ -183,6 +185,27 @@ void refit_wide_inner(WideMeshBvh<WideNode<N>>& bvh, bool ordered) {
     for (auto it = order.rbegin(); it != order.rend(); ++it) inner_slots(*it);
 }
 
+// Throws std::invalid_argument unless every id the blocks hold (padding aside) is below `count`.
+inline void check_block_ids(const std::vector<TriangleBlock>& blocks, std::size_t count, ThreadPool* pool) {
+    std::atomic<std::size_t> first_bad{blocks.size()};
+    parallel_for(pool, 0, blocks.size(), 1 << 14, [&](std::size_t b, std::size_t e) {
+        for (std::size_t k = b; k < e; ++k)
+            for (const std::uint32_t id : blocks[k].prim)
+                if (id != invalid_id && id >= count) {
+                    std::size_t seen = first_bad.load(std::memory_order_relaxed);
+                    while (k < seen && !first_bad.compare_exchange_weak(seen, k, std::memory_order_relaxed)) {
+                    }
+                    return;
+                }
+    });
+    if (const std::size_t k = first_bad.load(); k < blocks.size())
+        for (const std::uint32_t id : blocks[k].prim)
+            if (id != invalid_id && id >= count)
+                throw std::invalid_argument("refit_wide: the tree holds triangle " + std::to_string(id) + " (block " +
+                                            std::to_string(k) + ") but only " + std::to_string(count) +
+                                            " triangles were given");
+}
+
 // refit_wide (below) with the lanes read through `lanes`.
 template <std::size_t N, class Lanes>
 void refit_wide_with(WideMeshBvh<WideNode<N>>& bvh, const Lanes& lanes, ThreadPool* pool) {
@@ -230,10 +253,34 @@ void refit_wide_with(WideMeshBvh<WideNode<N>>& bvh, const Lanes& lanes, ThreadPo
 // all nodes in parallel (each leaf's blocks are filled and its box taken from the same triangles, so every
 // block is touched once), then the inner slots children before parents: a sweep from the last node to the
 // first where every child follows its parent (the collapse's order), a reverse pre-order walk otherwise.
-// Uncompressed nodes only: a compressed tree is re-encoded from an uncompressed one.
+// Throws std::invalid_argument, changing nothing, when a block holds an id outside tris.
 template <std::size_t N>
 void refit_wide(WideMeshBvh<WideNode<N>>& bvh, std::span<const Triangle<float>> tris, ThreadPool* pool = nullptr) {
+    detail::check_block_ids(bvh.blocks, tris.size(), pool);
     detail::refit_wide_with(bvh, detail::CallerOrderLanes{tris.data(), bvh.blocks.data(), bvh.blocks.size()}, pool);
+}
+
+// The compressed form's refit, re-quantized: the exact boxes of the moved tree are computed as for WideNode<8>
+// (in a scratch array of uncompressed nodes with the same children), then every node is encoded again from
+// them (CompressedWideNode::encode, rounded outward), so the result is bit for bit the compression of the
+// refitted uncompressed tree. Decoded boxes are never unioned: the quantization error does not build up
+// from the leaves to the root. Throws as refit_wide above.
+inline void refit_wide(WideMeshBvh<CompressedWideNode>& bvh, std::span<const Triangle<float>> tris,
+                       ThreadPool* pool = nullptr) {
+    detail::check_block_ids(bvh.blocks, tris.size(), pool);
+    if (bvh.empty()) return;
+    WideMeshBvh<WideNode<8>> exact;
+    exact.nodes.resize(bvh.nodes.size());
+    parallel_for(pool, 0, bvh.nodes.size(), 1 << 12, [&](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i)
+            std::copy(std::begin(bvh.nodes[i].child), std::end(bvh.nodes[i].child), std::begin(exact.nodes[i].child));
+    });
+    exact.blocks = std::move(bvh.blocks);
+    detail::refit_wide_with(exact, detail::CallerOrderLanes{tris.data(), exact.blocks.data(), exact.blocks.size()}, pool);
+    bvh.blocks = std::move(exact.blocks);
+    parallel_for(pool, 0, bvh.nodes.size(), 1 << 12, [&](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) bvh.nodes[i] = CompressedWideNode::encode(exact.nodes[i]);
+    });
 }
 
 namespace detail {

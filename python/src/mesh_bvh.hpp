@@ -192,6 +192,7 @@ public:
         const std::size_t cap = resolve_threads(threads);
         const std::shared_ptr<ThreadPool> lease = pool_lease();
         ThreadPool* p = (cap == 0 ? lease->size() : std::min(cap, lease->size())) > 1 ? lease.get() : nullptr;
+        const auto face_at = [&](std::size_t i) { return std::array<std::int64_t, 3>{f(i, 0), f(i, 1), f(i, 2)}; };
         UpdateReport report;
         {
             nb::gil_scoped_release release;
@@ -207,7 +208,7 @@ public:
             // rewrites the wide form and leaves the binary form to the first query that reads it; an update
             // refits both (its policy measures the binary tree) and makes triangles only to rebuild. Null when
             // the slow path below must run instead.
-            std::shared_ptr<const VertexRefitMap> map = vertex_map(*old, faces, nv, f);
+            std::shared_ptr<const VertexRefitMap> map = vertex_map(*old, faces, nv, face_at, p);
             std::span<const float> xyz;
             if (map) xyz = float_vertices(vertices, v, nv, p);
             // A bad vertex (or too few for the faces) is reported by the slow path, in its own words.
@@ -224,7 +225,7 @@ public:
             if (!map)
                 make_triangles_into<T>(
                     tris, nv, [&](std::size_t i) { return std::array<double, 3>{v(i, 0), v(i, 1), v(i, 2)}; }, nf,
-                    [&](std::size_t i) { return std::array<std::int64_t, 3>{f(i, 0), f(i, 1), f(i, 2)}; }, p);
+                    face_at, p);
             auto state = std::make_shared<MeshState<T>>();
             // Into the buffers of the state before last when nobody held it any more: copying into memory
             // already paged in, rather than fresh pages, was most of a Python refit of a large mesh. When that
@@ -261,10 +262,7 @@ public:
                 policy_->set_ray_ms(ray_ms);  // the caller's ray time may change every frame: not a new reference
                 if constexpr (std::is_same_v<T, float>) {
                     if (map)
-                        report = update_vertices(
-                            state->mesh, *map, xyz, nf,
-                            [&](std::size_t i) { return std::array<std::int64_t, 3>{f(i, 0), f(i, 1), f(i, 2)}; },
-                            *policy_, p);
+                        report = detail::update_vertices_checked(state->mesh, *map, xyz, nf, face_at, *policy_, p);
                     else
                         report = update<T>(state->mesh, tris, *policy_, p);
                 } else {
@@ -312,8 +310,9 @@ public:
     // call): made on the first refit of a tree, kept while refits keep its topology. Null where a vertex
     // refit does not apply: double, no wide form, a spatial split tree, faces out of range (the slow path
     // reports them). Called under writer_mutex_.
+    template <class FaceAt>
     std::shared_ptr<const VertexRefitMap> vertex_map(const MeshState<T>& state, const AnyArray& faces, std::size_t nv,
-                                                     const Strided2D<std::int64_t>& f) {
+                                                     const FaceAt& face_at, ThreadPool* pool) {
         if constexpr (!std::is_same_v<T, float>) {
             return nullptr;
         } else {
@@ -323,8 +322,7 @@ public:
             vertex_map_.reset();
             try {
                 vertex_map_ = std::make_shared<const VertexRefitMap>(make_vertex_refit_map(
-                    state.mesh, nv, faces.shape(0),
-                    [&](std::size_t i) { return std::array<std::int64_t, 3>{f(i, 0), f(i, 1), f(i, 2)}; }));
+                    state.mesh, nv, faces.shape(0), face_at, pool));
             } catch (const InputError&) {
                 return nullptr;  // faces out of range for these vertices: the slow path says which
             }

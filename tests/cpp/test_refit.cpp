@@ -16,6 +16,7 @@
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/traverse/ray_single.hpp"
 #include "boxwood/update/refit.hpp"
+#include "boxwood/wide_mesh_bvh.hpp"
 #include "boxwood/extern_templates.hpp"
 #include "oracle.hpp"
 #include "scenes.hpp"
@@ -219,6 +220,65 @@ TEST(Refit, WideSlotHintsOutOfDateGiveTheSameBlocks) {
     }
     refresh_wide(mesh, &pool);
     EXPECT_TRUE(mesh.wide_slots.empty());
+}
+
+// The exact box of everything under a compressed tree's word (its leaves' triangles, padding aside).
+Aabb<float> subtree_box(const WideMeshBvh<CompressedWideNode>& bvh, std::uint32_t word) {
+    Aabb<float> box;
+    if (wide::is_leaf(word)) {
+        for (std::uint32_t k = wide::leaf_first(word), end = k + wide::leaf_count(word); k < end; ++k)
+            for (std::size_t l = 0; l < TriangleBlock::lanes; ++l)
+                if (bvh.blocks[k].prim[l] != invalid_id) box.extend(bvh.blocks[k].triangle(l).bounds());
+        return box;
+    }
+    for (const std::uint32_t w : bvh.nodes[word].child)
+        if (w != wide::empty_child) box.extend(subtree_box(bvh, w));
+    return box;
+}
+
+// The compressed form refits by re-quantizing: bit for bit the compression of the refitted uncompressed tree,
+// every decoded child box holding what lies under it, rays as the brute force on the moved triangles; too
+// few triangles throws and changes nothing.
+TEST(Refit, CompressedNodesAreQuantizedAgainFromTheMovedBoxes) {
+    const auto tris = make_soup(20000, 10);
+    ThreadPool pool(2);
+    const MeshBvh<float> mesh = build_mesh_bvh<float>(tris, {}, &pool);
+    WideMeshBvh<CompressedWideNode> compressed = build_wide_mesh_bvh<CompressedWideNode>(mesh, {}, &pool);
+    WideMeshBvh<WideNode<8>> exact = build_wide_mesh_bvh<WideNode<8>>(mesh, {}, &pool);
+    ASSERT_GT(compressed.nodes.size(), 100u);
+    std::uint32_t seed = 11;
+    for (ThreadPool* p : {static_cast<ThreadPool*>(nullptr), &pool}) {
+        for (const float amplitude : {3.0f, 40.0f}) {  // a wave, then a scramble far beyond the old boxes
+            const auto moved = deform<float>(tris, amplitude, seed++);
+            refit_wide(compressed, moved, p);
+            refit_wide(exact, moved, p);
+            ASSERT_EQ(std::memcmp(compressed.blocks.data(), exact.blocks.data(), exact.blocks.size() * sizeof(TriangleBlock)), 0);
+            for (std::size_t i = 0; i < exact.nodes.size(); ++i) {
+                const CompressedWideNode want = CompressedWideNode::encode(exact.nodes[i]);
+                ASSERT_EQ(std::memcmp(&compressed.nodes[i], &want, sizeof want), 0) << "node " << i;
+                for (std::size_t l = 0; l < 8; ++l) {
+                    const std::uint32_t w = compressed.nodes[i].child[l];
+                    if (w == wide::empty_child) continue;
+                    const Aabb<float> decoded = compressed.nodes[i].box(l), inside = subtree_box(compressed, w);
+                    for (std::size_t a = 0; a < 3; ++a)
+                        ASSERT_TRUE(decoded.lo[a] <= inside.lo[a] && inside.hi[a] <= decoded.hi[a])
+                            << "node " << i << " lane " << l << " axis " << a;
+                }
+            }
+            std::mt19937 rng(seed);
+            std::uniform_real_distribution<float> u(-60.0f, 60.0f);
+            for (int k = 0; k < 200; ++k) {
+                const Ray<float> ray{{u(rng), u(rng), 300.0f}, 0.0f, {u(rng) * 0.01f, u(rng) * 0.01f, -1.0f}};
+                ASSERT_EQ(compare_with_oracle<float>(moved, ray, intersect(compressed, ray)), "") << "ray " << k;
+            }
+        }
+    }
+    const WideMeshBvh<CompressedWideNode> before = compressed;
+    EXPECT_THROW(refit_wide(compressed, std::span<const Triangle<float>>(tris).first(tris.size() - 1), &pool),
+                 std::invalid_argument);
+    EXPECT_EQ(std::memcmp(compressed.nodes.data(), before.nodes.data(), before.nodes.size() * sizeof(CompressedWideNode)), 0);
+    ASSERT_EQ(compressed.blocks.size(), before.blocks.size());
+    EXPECT_EQ(std::memcmp(compressed.blocks.data(), before.blocks.data(), before.blocks.size() * sizeof(TriangleBlock)), 0);
 }
 
 TYPED_TEST(RefitTyped, BoxesOnlyRefit) {

@@ -308,6 +308,63 @@ TEST(VertexRefit, MapRefusesWhatItCannotServe) {
     EXPECT_THROW((void)map_of(split, sv.size(), sf), std::invalid_argument);
 }
 
+// The map made by the pool's threads is the serial one, field for field; the first bad face by index is named
+// when bad faces lie in several chunks; a wide form that breaks the rules (an id twice, an id outside the
+// mesh, padding in lane 0) is refused.
+TEST(VertexRefit, MapFromThreadsEqualsTheSerialMap) {
+    const IndexedMesh m = make_sphere(6);  // 32,768 faces: two chunks of faces
+    ASSERT_GE(m.faces.size(), std::size_t{1} << 15);
+    const std::vector<float> xyz = flat(m.vertices);
+    ThreadPool pool(3);
+    MeshBvh<float> mesh = build_mesh_bvh<float>(triangles_of(xyz, m.faces), {}, &pool);
+    auto face = [&](const std::vector<std::array<std::int64_t, 3>>& faces) {
+        return [&faces](std::size_t i) { return faces[i]; };
+    };
+    const VertexRefitMap serial = map_of(mesh, m.vertices.size(), m.faces);
+    const VertexRefitMap threaded = make_vertex_refit_map(mesh, m.vertices.size(), m.faces.size(), face(m.faces), &pool);
+    EXPECT_EQ(threaded.corners, serial.corners);
+    EXPECT_EQ(threaded.lanes, serial.lanes);
+    EXPECT_EQ(threaded.slots, serial.slots);
+    EXPECT_EQ(threaded.max_vertex, serial.max_vertex);
+    EXPECT_EQ(threaded.node_count, serial.node_count);
+    ASSERT_EQ(threaded.subtrees.size(), serial.subtrees.size());
+    for (std::size_t i = 0; i < serial.subtrees.size(); ++i) {
+        EXPECT_EQ(threaded.subtrees[i].node, serial.subtrees[i].node);
+        EXPECT_EQ(threaded.subtrees[i].begin, serial.subtrees[i].begin);
+        EXPECT_EQ(threaded.subtrees[i].end, serial.subtrees[i].end);
+    }
+    EXPECT_EQ(threaded.top, serial.top);
+    std::uint32_t top = 0;
+    for (const auto& f : m.faces) top = std::max({top, std::uint32_t(f[0]), std::uint32_t(f[1]), std::uint32_t(f[2])});
+    EXPECT_EQ(serial.max_vertex, top);
+    auto faces = m.faces;
+    faces[30000][1] = std::int64_t(m.vertices.size()) + 5;
+    faces[20000][0] = -3;
+    for (ThreadPool* p : {static_cast<ThreadPool*>(nullptr), &pool}) {
+        try {
+            (void)make_vertex_refit_map(mesh, m.vertices.size(), faces.size(), face(faces), p);
+            FAIL() << "no error";
+        } catch (const InputError& e) {
+            EXPECT_EQ(e.field(), "faces");
+            EXPECT_EQ(e.index(), 20000u);
+            EXPECT_NE(std::string(e.what()).find("faces[20000]"), std::string::npos) << e.what();
+        }
+    }
+    // Wide forms that no longer hold the binary slots one each.
+    const WideMeshBvh<WideNode<8>> good = mesh.wide;
+    for (int variant = 0; variant < 3; ++variant) {
+        mesh.wide = good;
+        TriangleBlock& block = mesh.wide.blocks[5];
+        if (variant == 0) block.prim[1] = mesh.wide.blocks[9].prim[0];  // an id twice (and one missing)
+        if (variant == 1) block.prim[2] = std::uint32_t(m.faces.size());  // outside the mesh
+        if (variant == 2) block.prim[0] = invalid_id;  // padding in lane 0
+        for (ThreadPool* p : {static_cast<ThreadPool*>(nullptr), &pool})
+            EXPECT_THROW((void)make_vertex_refit_map(mesh, m.vertices.size(), m.faces.size(), face(m.faces), p),
+                         std::logic_error)
+                << "variant " << variant;
+    }
+}
+
 TEST(VertexRefit, UpdateFromVerticesEqualsUpdateFromTriangles) {
     // The policy on a vertex refit decides and rebuilds as on a refit from triangles: the same actions, costs
     // and trees, frame after frame, with the map made again after each rebuild.

@@ -125,14 +125,18 @@ inline void plan_wide_refit(const WideMeshBvh<WideNode<8>>& wide, VertexRefitMap
 }  // namespace detail
 
 // The map for `mesh` (float, its wide form built) and the faces it was built from: face(id) returns face id
-// as three signed 64-bit indices into vertex_count vertices (make_triangles' accessor). Throws InputError
-// ("faces") for a face count other than the mesh's triangle count or the first face (by id) with an index
-// outside [0, vertex_count); std::invalid_argument when the mesh has no wide form or lists a triangle more
-// than once (a spatial split build: refit from triangles instead), std::logic_error when the wide form's
-// blocks do not hold the binary slots one each (a tree changed without refresh_wide).
+// as three signed 64-bit indices into vertex_count vertices (make_triangles' accessor; called from the pool's
+// threads, once per face). Throws InputError ("faces") for a face count other than the mesh's triangle count
+// or the first face (by id) with an index outside [0, vertex_count); std::invalid_argument when the mesh has
+// no wide form or lists a triangle more than once (a spatial split build: refit from triangles instead),
+// std::logic_error when the wide form's blocks do not hold the binary slots one each (a tree changed without
+// refresh_wide). Made again after every rebuild, so in parallel: the faces are read once, in order, into
+// their vertex offsets, which the lanes then gather by id (10 MB for the dragon, against faces scattered over
+// 21 MB of int64).
 template <class FaceAt>
 [[nodiscard]] VertexRefitMap make_vertex_refit_map(const MeshBvh<float>& mesh, std::size_t vertex_count,
-                                                   std::size_t face_count, FaceAt&& face) {
+                                                   std::size_t face_count, FaceAt&& face, ThreadPool* pool = nullptr) {
+    using Corners = std::array<std::uint32_t, 3>;
     if (mesh.wide.empty()) throw std::invalid_argument("a vertex refit needs the mesh's wide form (refresh_wide)");
     if (face_count != mesh.triangles.size())
         throw InputError("faces", InputError::npos,
@@ -149,48 +153,82 @@ template <class FaceAt>
                                         " more than once (a spatial split build); refit from triangles instead");
         slot_of[id] = std::uint32_t(s);
     }
+    // Each face's vertex offsets, and its largest index, per chunk; the first bad face of each chunk.
+    constexpr std::size_t face_grain = 1 << 14;
+    const std::size_t chunks = (face_count + face_grain - 1) / face_grain;
+    std::vector<Corners> corners_of(face_count);
+    std::vector<std::uint32_t> chunk_max(chunks, 0);
+    std::vector<std::size_t> chunk_bad(chunks, InputError::npos);
     const auto n = static_cast<std::int64_t>(vertex_count);
+    parallel_for(pool, 0, face_count, face_grain, [&](std::size_t b, std::size_t e) {
+        std::uint32_t top = 0;
+        for (std::size_t id = b; id < e; ++id) {
+            const std::array<std::int64_t, 3> f = face(id);
+            if (f[0] < 0 || f[1] < 0 || f[2] < 0 || f[0] >= n || f[1] >= n || f[2] >= n) {
+                chunk_bad[b / face_grain] = id;
+                return;
+            }
+            corners_of[id] = {3 * std::uint32_t(f[0]), 3 * std::uint32_t(f[1]), 3 * std::uint32_t(f[2])};
+            top = std::max({top, std::uint32_t(f[0]), std::uint32_t(f[1]), std::uint32_t(f[2])});
+        }
+        chunk_max[b / face_grain] = top;
+    });
     // Checked in the caller's face order, so the error names the first bad face whatever the tree.
-    for (std::size_t id = 0; id < face_count; ++id) {
+    for (const std::size_t id : chunk_bad) {
+        if (id == InputError::npos) continue;
         const std::array<std::int64_t, 3> f = face(id);
-        if (f[0] < 0 || f[1] < 0 || f[2] < 0 || f[0] >= n || f[1] >= n || f[2] >= n)
-            throw InputError("faces", id,
-                             "faces[" + std::to_string(id) + "] = (" + std::to_string(f[0]) + ", " +
-                                 std::to_string(f[1]) + ", " + std::to_string(f[2]) + ") refers to a vertex outside [0, " +
-                                 std::to_string(vertex_count) + ")");
+        throw InputError("faces", id,
+                         "faces[" + std::to_string(id) + "] = (" + std::to_string(f[0]) + ", " + std::to_string(f[1]) +
+                             ", " + std::to_string(f[2]) + ") refers to a vertex outside [0, " +
+                             std::to_string(vertex_count) + ")");
     }
     VertexRefitMap map;
-    const std::size_t lanes = mesh.wide.blocks.size() * TriangleBlock::lanes;
-    map.corners.resize(lanes);
-    map.lanes.assign(mesh.wide.blocks.size(), 0);
-    map.slots.resize(lanes);
-    std::vector<bool> seen(slot_count, false);
-    std::size_t covered = 0;
-    for (std::size_t k = 0; k < mesh.wide.blocks.size(); ++k) {
-        const TriangleBlock& block = mesh.wide.blocks[k];
-        for (std::size_t l = 0; l < TriangleBlock::lanes; ++l) {
-            const std::uint32_t id = block.prim[l];
-            const std::size_t at = k * TriangleBlock::lanes + l;
-            if (id == invalid_id) {
-                if (l == 0) throw std::logic_error("a wide block without a triangle in lane 0 (call refresh_wide)");
-                const std::uint32_t v = map.corners[at - l][0];
-                map.corners[at] = {v, v, v};
-                map.slots[at] = invalid_id;
-                continue;
+    for (const std::uint32_t top : chunk_max) map.max_vertex = std::max(map.max_vertex, top);
+    const std::size_t block_count = mesh.wide.blocks.size();
+    map.corners.resize(block_count * TriangleBlock::lanes);
+    map.lanes.assign(block_count, 0);
+    map.slots.resize(block_count * TriangleBlock::lanes);
+    // The lanes, by blocks in parallel; a block that breaks the rules (an id out of range, no triangle in lane
+    // 0) is noted and reported after.
+    std::atomic<bool> broken{false};
+    std::atomic<std::size_t> covered{0};
+    parallel_for(pool, 0, block_count, 1 << 12, [&](std::size_t b, std::size_t e) {
+        std::size_t real = 0;
+        for (std::size_t k = b; k < e; ++k) {
+            const TriangleBlock& block = mesh.wide.blocks[k];
+            for (std::size_t l = 0; l < TriangleBlock::lanes; ++l) {
+                const std::uint32_t id = block.prim[l];
+                const std::size_t at = k * TriangleBlock::lanes + l;
+                if (id == invalid_id) {
+                    if (l == 0) broken.store(true, std::memory_order_relaxed);
+                    const std::uint32_t v = l == 0 ? 0 : map.corners[at - l][0];
+                    map.corners[at] = {v, v, v};
+                    map.slots[at] = invalid_id;
+                    continue;
+                }
+                if (id >= face_count) {
+                    broken.store(true, std::memory_order_relaxed);
+                    map.slots[at] = invalid_id;
+                    continue;
+                }
+                map.corners[at] = corners_of[id];
+                map.lanes[k] = std::uint8_t(map.lanes[k] | (1u << l));
+                map.slots[at] = slot_of[id];
+                ++real;
             }
-            if (id >= face_count || seen[slot_of[id]])
-                throw std::logic_error("the wide form does not hold the binary tree's triangles once each (call refresh_wide)");
-            const std::array<std::int64_t, 3> f = face(id);
-            map.corners[at] = {3 * std::uint32_t(f[0]), 3 * std::uint32_t(f[1]), 3 * std::uint32_t(f[2])};
-            map.max_vertex = std::max({map.max_vertex, std::uint32_t(f[0]), std::uint32_t(f[1]), std::uint32_t(f[2])});
-            map.lanes[k] = std::uint8_t(map.lanes[k] | (1u << l));
-            map.slots[at] = slot_of[id];
-            seen[slot_of[id]] = true;
-            ++covered;
         }
-    }
-    if (covered != slot_count)
+        covered.fetch_add(real, std::memory_order_relaxed);
+    });
+    if (broken.load()) throw std::logic_error("a wide block without a triangle in lane 0, or with an id outside the mesh (call refresh_wide)");
+    // Every slot exactly once: as many real lanes as slots, none seen twice.
+    if (covered.load() != slot_count)
         throw std::logic_error("the wide form does not hold every triangle of the binary tree (call refresh_wide)");
+    std::vector<std::uint8_t> seen(slot_count, 0);
+    for (const std::uint32_t s : map.slots) {
+        if (s == invalid_id) continue;
+        if (seen[s]) throw std::logic_error("the wide form does not hold the binary tree's triangles once each (call refresh_wide)");
+        seen[s] = 1;
+    }
     detail::plan_wide_refit(mesh.wide, map);
     return map;
 }
@@ -448,15 +486,18 @@ inline void refit_vertices(MeshBvh<float>& mesh, const VertexRefitMap& map, std:
 // takes it, the faces the map was made from. After a partial or full rebuild (report.action) the tree has a
 // new topology: make a new map before the next vertex refit. Throws as refit_vertices, before changing
 // anything.
+namespace detail {
+
+// update_vertices for vertices that check_vertex_refit has already passed.
 template <class FaceAt>
-UpdateReport update_vertices(MeshBvh<float>& mesh, const VertexRefitMap& map, std::span<const float> xyz,
-                             std::size_t face_count, FaceAt&& face, UpdatePolicy<float>& policy, ThreadPool* pool = nullptr) {
-    detail::check_vertex_refit(mesh.wide, map, xyz, pool);
+UpdateReport update_vertices_checked(MeshBvh<float>& mesh, const VertexRefitMap& map, std::span<const float> xyz,
+                                     std::size_t face_count, FaceAt&& face, UpdatePolicy<float>& policy,
+                                     ThreadPool* pool) {
     std::vector<Triangle<float>> tris;
-    return detail::update_with(
+    return update_with(
         mesh,
         [&] {
-            detail::refit_wide_vertices_checked(mesh.wide, map, xyz, pool);
+            refit_wide_vertices_checked(mesh.wide, map, xyz, pool);
             refit_binary_from_wide(mesh, map, pool);
         },
         [&] {
@@ -466,6 +507,15 @@ UpdateReport update_vertices(MeshBvh<float>& mesh, const VertexRefitMap& map, st
             return std::span<const Triangle<float>>(tris);
         },
         policy, pool);
+}
+
+}  // namespace detail
+
+template <class FaceAt>
+UpdateReport update_vertices(MeshBvh<float>& mesh, const VertexRefitMap& map, std::span<const float> xyz,
+                             std::size_t face_count, FaceAt&& face, UpdatePolicy<float>& policy, ThreadPool* pool = nullptr) {
+    detail::check_vertex_refit(mesh.wide, map, xyz, pool);
+    return detail::update_vertices_checked(mesh, map, xyz, face_count, face, policy, pool);
 }
 
 }  // namespace boxwood
