@@ -530,7 +530,10 @@ class BVH:
         The tree is refitted; if its SAH cost grew by more than ``refit_threshold`` times the cost at the
         last build, the subtrees that degraded are rebuilt (covering at most ``partial_max_fraction`` of the
         triangles and holding at least ``partial_min_share`` of the growth), and past ``rebuild_threshold``
-        (or when the growth is spread out) the whole tree is rebuilt (LBVH + leaf collapse). Growth is measured
+        (or when the growth is spread out) the whole tree is rebuilt (LBVH + leaf collapse). After a search for
+        such subtrees finds none, the next 1, 2, 4... searches (up to 16) are skipped and the tree is rebuilt
+        whole, until a search succeeds again (an explosion spreads its growth frame after frame, and each
+        fruitless search costs about a third of the rebuild that follows it). Growth is measured
         against the tree as built; passing other thresholds than the last call makes the current tree the
         new reference.
 
@@ -553,7 +556,8 @@ class BVH:
         Returns:
             dict: ``action`` (``"refit"``, ``"partial"`` or ``"rebuild"``), ``cost_before``,
             ``cost_after_refit``, ``cost_after``, ``refit_ms``, ``measure_ms``, ``rebuild_ms``,
-            ``rebuilt_subtrees``, ``rebuilt_primitives``; with ``ray_ms``: ``lost_ray_ms`` (the loss so far,
+            ``rebuilt_subtrees``, ``rebuilt_primitives``, ``partial_skipped`` (True when the search for
+            subtrees was skipped by that backoff); with ``ray_ms``: ``lost_ray_ms`` (the loss so far,
             this frame included; 0 after a rebuild) and ``expected_rebuild_ms`` (what it was weighed against;
             0 while no rebuild has been timed); ``rebuilt_with`` (``"fast"``, ``"own"`` or None when no full
             rebuild ran), ``rebuilt_cost`` (its tree's SAH cost, 0 if none) and ``rebuild_discarded``.

@@ -297,6 +297,7 @@ public:
         d["rebuild_ms"] = report.rebuild_ms;
         d["rebuilt_subtrees"] = report.rebuilt_subtrees;
         d["rebuilt_primitives"] = report.rebuilt_primitives;
+        d["partial_skipped"] = report.partial_skipped;
         d["lost_ray_ms"] = report.lost_ray_ms;
         d["expected_rebuild_ms"] = report.expected_rebuild_ms;
         const bool full = report.action == UpdateAction::full_rebuild || report.rebuild_discarded;

@@ -141,6 +141,56 @@ TEST(UpdatePolicy, LocalDeformationRebuildsSubtrees) {
     }
 }
 
+// After a search for subtrees finds none (an explosion: growth everywhere), the next searches are skipped
+// 1, 2, 4... rebuild decisions at a time, up to partial_max_backoff; a search that succeeds resets the backoff;
+// 0 searches every time. Skipped or not, the rebuild is the same full rebuild.
+TEST(UpdatePolicy, FailedPartialSearchesBackOff) {
+    const auto tris = sphere_mesh();
+    std::mt19937 rng(9);
+    std::normal_distribution<float> g;
+    // Frame k: every triangle thrown by its own random offset (a fresh explosion each frame, growth spread out).
+    auto explode = [&] {
+        std::vector<Triangle<float>> now(tris.size());
+        for (std::size_t i = 0; i < tris.size(); ++i) {
+            const V d = V{g(rng), g(rng), g(rng)} * 2.0f;
+            now[i] = {tris[i].p0 + d, tris[i].p1 + d, tris[i].p2 + d};
+        }
+        return now;
+    };
+    for (const std::size_t cap : {std::size_t{4}, std::size_t{0}}) {
+        MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+        UpdatePolicy<float>::Config config;
+        config.rebuild_threshold = 1e9;  // growth never skips the search by itself
+        config.partial_max_backoff = cap;
+        UpdatePolicy<float> policy(mesh, config);
+        std::string skips;
+        for (int frame = 0; frame < 14; ++frame) {
+            const auto now = explode();
+            const UpdateReport r = update<float>(mesh, now, policy);
+            ASSERT_EQ(r.action, UpdateAction::full_rebuild) << frame;
+            EXPECT_EQ(r.rebuilt_subtrees, 0u);
+            skips += r.partial_skipped ? 's' : 'S';
+            expect_valid(mesh, now, std::uint32_t(frame));
+        }
+        // S: searched (and failed), s: skipped. Waits of 1, 2, 4, then 4 (the cap) after each failure.
+        EXPECT_EQ(skips, cap ? "SsSssSssssSsss" : "SSSSSSSSSSSSSS") << "cap " << cap;
+    }
+    // A successful search resets the backoff: fail, wait one, then a local crumple is rebuilt in part; the
+    // next failure waits one again (without the reset it would wait two).
+    MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+    UpdatePolicy<float>::Config config;
+    config.rebuild_threshold = 1e9;
+    UpdatePolicy<float> policy(mesh, config);
+    EXPECT_FALSE(update<float>(mesh, explode(), policy).partial_skipped);
+    const auto scattered = explode();
+    EXPECT_TRUE(update<float>(mesh, scattered, policy).partial_skipped);
+    const UpdateReport local = update<float>(mesh, crumple(scattered, scattered[0].centroid(), 4.0f, 3), policy);
+    ASSERT_EQ(local.action, UpdateAction::partial_rebuild);
+    std::string skips;
+    for (int frame = 0; frame < 3; ++frame) skips += update<float>(mesh, explode(), policy).partial_skipped ? 's' : 'S';
+    EXPECT_EQ(skips, "SsS");
+}
+
 TEST(UpdatePolicy, PartialRebuildBytesDoNotDependOnThreads) {
     const auto tris = sphere_mesh();
     const auto now = crumple(tris, {0, 10, 0}, 3.0f, 4);

@@ -18,7 +18,10 @@
 // from the root that steps into a child holding nearly all of its parent's growth), within a budget of
 // primitives, and of all the selections that hold at least partial_min_share of the growth below the root
 // the one with the fewest primitives is rebuilt. If none does, the growth is spread out (an explosion) and
-// the whole tree is rebuilt with the caller's recipe.
+// the whole tree is rebuilt with the caller's recipe. A search that finds nothing is not free (36 ms on an
+// exploding 0.9M-triangle dragon, a third of the rebuild that follows), and motion that spreads the growth
+// once tends to go on spreading it, so after a failed search the next ones are skipped with a doubling
+// backoff (1, 2, 4... rebuild decisions, up to Config::partial_max_backoff), reset by a search that succeeds.
 //
 // With the caller's ray time per frame (Config::ray_ms), the refit threshold is replaced by what the growth
 // costs: the ray time lost since the last rebuild, the sum over frames of ray_ms (cost_after_refit /
@@ -75,6 +78,9 @@ struct UpdateReport {
     double cost_after = 0;        // SAH cost of the tree update() leaves
     double refit_ms = 0, measure_ms = 0, rebuild_ms = 0;  // wall time per phase
     std::size_t rebuilt_subtrees = 0, rebuilt_primitives = 0;  // partial: what was rebuilt
+    // A rebuild whose growth allowed a partial one, but whose search for subtrees was skipped by the backoff
+    // after earlier searches failed (Config::partial_max_backoff).
+    bool partial_skipped = false;
     // With Config::ray_ms: the ray time lost to the refitted tree since the last rebuild, this frame included
     // (0 after a rebuild), and the rebuild time it was weighed against (0 while none has been timed).
     double lost_ray_ms = 0, expected_rebuild_ms = 0;
@@ -101,6 +107,9 @@ public:
         double partial_descend_share = 0.9;
         // At most this many subtrees are rebuilt by one partial rebuild (>= 1).
         std::size_t partial_max_subtrees = 64;
+        // After a search for subtrees that found none, skip the next 1, 2, 4... searches (doubling after each
+        // failure, at most this many; 0: search every time). See the header comment.
+        std::size_t partial_max_backoff = 16;
         BuildRecipe<T> rebuild = preset<T>(Quality::fast);  // full rebuilds (default: LBVH + leaf collapse)
         typename BinnedSahBuilder<T>::Config partial{};     // subtree rebuilds
         SahCost sah{};                                      // the cost model that is measured
@@ -242,6 +251,22 @@ public:
     // Node terms at the last record(), indexed like that tree's nodes.
     [[nodiscard]] std::span<const double> recorded_terms() const { return terms_; }
 
+    // Whether a rebuild decision may search for subtrees (false while the backoff after failed searches
+    // runs: each call counts one decision), and the outcome of a search (see the header comment).
+    [[nodiscard]] bool partial_search_due() {
+        if (partial_wait_ == 0) return true;
+        --partial_wait_;
+        return false;
+    }
+    void partial_searched(bool found) {
+        if (found) {
+            partial_backoff_ = partial_wait_ = 0;
+            return;
+        }
+        partial_backoff_ = std::min(partial_backoff_ ? 2 * partial_backoff_ : std::size_t{1}, config_.partial_max_backoff);
+        partial_wait_ = partial_backoff_;
+    }
+
 private:
     static void check_ms(double ms, const char* name) {
         if (!(ms >= 0.0 && std::isfinite(ms))) throw std::invalid_argument(std::string(name) + " must be finite and >= 0");
@@ -257,6 +282,7 @@ private:
     double rho_ = 0;          // cost of a fast tree over a quality tree (0: not measured)
     bool reference_quality_ = false;  // the recorded cost is a quality tree's
     bool fast_helps_ = true;  // no fast rebuild yet, or the last one's tree beat the refitted tree
+    std::size_t partial_backoff_ = 0, partial_wait_ = 0;  // searches to skip after the last failure, and left
 };
 
 namespace detail {
@@ -439,8 +465,15 @@ UpdateReport update_with(MeshBvh<T>& mesh, Refit&& refit_mesh, Moved&& moved, Up
     }
 
     const std::span<const Triangle<T>> tris = moved();
-    const bool partial =
-        growth < config.rebuild_threshold && partial_rebuild(mesh, tris, policy, terms, report, pool);
+    bool partial = false;
+    if (growth < config.rebuild_threshold && config.partial_max_fraction > 0.0) {
+        if (policy.partial_search_due()) {
+            partial = partial_rebuild(mesh, tris, policy, terms, report, pool);
+            policy.partial_searched(partial);
+        } else {
+            report.partial_skipped = true;
+        }
+    }
     MeshBvh<T> rebuilt;
     if (partial) {
         report.action = UpdateAction::partial_rebuild;
