@@ -438,9 +438,15 @@ TEST(VertexRefitShared, Dragon) {
             binary_ms.push_back(time([&] { refit_binary_from_wide(mesh, map, p); }));
             full_ms.push_back(time([&] { refit<float>(want, triangles_of(at, m->faces, p), p); }));
         }
+        std::vector<double> map_ms;  // made again after every rebuild
+        for (int rep = 0; rep < 5; ++rep)
+            map_ms.push_back(time([&] {
+                (void)make_vertex_refit_map(mesh, m->vertices.size(), m->faces.size(),
+                                            [&](std::size_t i) { return m->faces[i]; }, p);
+            }));
         std::printf("dragon, %zu thread(s): vertex refit of the wide form %.2f ms, binary form from it %.2f ms; "
-                    "make_triangles + refit %.2f ms\n",
-                    p->size(), median(wide_ms), median(binary_ms), median(full_ms));
+                    "make_triangles + refit %.2f ms; the map %.2f ms\n",
+                    p->size(), median(wide_ms), median(binary_ms), median(full_ms), median(map_ms));
     }
 }
 
