@@ -562,6 +562,17 @@ BOXWOOD_TARGET_AVX2 inline unsigned node_children(const WideNode<8>& node) {
     return ~unsigned(_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(words, _mm256_set1_epi32(-1))))) & 0xFFu;
 }
 
+// The single-ray kernel a hybrid walk hands its last rays to (wide_kernel_from, from a node): the one of the ISA
+// that traces single rays (AVX-512 where the CPU has it), so that a ray handed over runs as fast as alone.
+template <bool AnyHit>
+using HybridAlone = bool (*)(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>& ray,
+                             Hit<float>& hit, TraversalCounters* counters, std::uint32_t root);
+template <bool AnyHit>
+[[nodiscard]] inline HybridAlone<AnyHit> hybrid_alone(Isa isa) {
+    if (resolve(isa) == Isa::avx512) return &wide_avx512::wide_kernel_from<wide_avx512::Lanes<8>, WideNode<8>, AnyHit>;
+    return &wide_avx2::wide_kernel_from<wide_avx2::Lanes<8>, WideNode<8>, AnyHit>;
+}
+
 // The hybrid walk for eight rays of any directions (diffuse bounces, shadow rays from nearby points), in the
 // manner of Embree's "hybrid" packet kernels (Benthin, Wald, Woop, Ernst, Mark, "Combining Single and
 // Packet-Ray Tracing for Arbitrary Ray Distributions on the Intel MIC Architecture", IEEE TVCG 18(9), 2012).
@@ -577,7 +588,8 @@ BOXWOOD_TARGET_AVX2 inline unsigned node_children(const WideNode<8>& node) {
 // where hybrid_rays declines.
 template <bool AnyHit>
 BOXWOOD_TARGET_AVX2 bool hybrid_kernel(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays,
-                                       float max_origin_spread, Hit<float>* hits, bool* occluded, HybridStats* stats) {
+                                       float max_origin_spread, Hit<float>* hits, bool* occluded, HybridStats* stats,
+                                       HybridAlone<AnyHit> alone) {
     constexpr std::size_t N = packet_width;
     HybridRays h;
     if (!hybrid_rays(rays, max_origin_spread, h)) return false;
@@ -614,10 +626,9 @@ BOXWOOD_TARGET_AVX2 bool hybrid_kernel(const WideNode<8>* nodes, const TriangleB
                 Ray<float> ray = rays[k];
                 ray.tmax = tmax_s[k];
                 Hit<float> hit;
-                TraversalCounters alone;
-                const bool any = wide_avx2::wide_kernel_from<wide_avx2::Lanes<8>, WideNode<8>, AnyHit>(
-                    nodes, blocks, ray, hit, stats ? &alone : nullptr, cur.word);
-                if (stats) stats->alone += alone.nodes_visited;
+                TraversalCounters counted;
+                const bool any = alone(nodes, blocks, ray, hit, stats ? &counted : nullptr, cur.word);
+                if (stats) stats->alone += counted.nodes_visited;
                 if constexpr (AnyHit) {
                     if (any) occluded[k] = true, live &= ~(1u << k);
                 } else if (hit.found()) {
@@ -695,12 +706,16 @@ inline void intersect_packet(const WideNode<8>* nodes, const TriangleBlock* bloc
 
 // Any hit for rays[0..8) of any directions by the hybrid walk (detail::hybrid_kernel, which says when it
 // declines: then it returns false and writes nothing). Requires packets_supported().
+// `isa` picks the single-ray kernel that rays handed over run (detail::hybrid_alone; best: AVX-512 where the CPU
+// has it); the walk itself is AVX2.
 inline bool occluded_hybrid(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, bool* occluded,
-                            float max_origin_spread = std::numeric_limits<float>::infinity(), HybridStats* stats = nullptr) {
+                            float max_origin_spread = std::numeric_limits<float>::infinity(), HybridStats* stats = nullptr,
+                            Isa isa = Isa::best) {
 #if BOXWOOD_X86
-    return detail::hybrid_kernel<true>(nodes, blocks, rays, max_origin_spread, nullptr, occluded, stats);
+    return detail::hybrid_kernel<true>(nodes, blocks, rays, max_origin_spread, nullptr, occluded, stats,
+                                       detail::hybrid_alone<true>(isa));
 #else
-    (void)nodes, (void)blocks, (void)rays, (void)occluded, (void)max_origin_spread, (void)stats;
+    (void)nodes, (void)blocks, (void)rays, (void)occluded, (void)max_origin_spread, (void)stats, (void)isa;
     return false;
 #endif
 }
@@ -708,11 +723,13 @@ inline bool occluded_hybrid(const WideNode<8>* nodes, const TriangleBlock* block
 // The same walk for closest hits into hits[0..8) (what intersect() gives each ray, its prim too but between
 // exact ties of t), or false.
 inline bool intersect_hybrid(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, Hit<float>* hits,
-                             float max_origin_spread = std::numeric_limits<float>::infinity(), HybridStats* stats = nullptr) {
+                             float max_origin_spread = std::numeric_limits<float>::infinity(), HybridStats* stats = nullptr,
+                             Isa isa = Isa::best) {
 #if BOXWOOD_X86
-    return detail::hybrid_kernel<false>(nodes, blocks, rays, max_origin_spread, hits, nullptr, stats);
+    return detail::hybrid_kernel<false>(nodes, blocks, rays, max_origin_spread, hits, nullptr, stats,
+                                        detail::hybrid_alone<false>(isa));
 #else
-    (void)nodes, (void)blocks, (void)rays, (void)hits, (void)max_origin_spread, (void)stats;
+    (void)nodes, (void)blocks, (void)rays, (void)hits, (void)max_origin_spread, (void)stats, (void)isa;
     return false;
 #endif
 }
@@ -734,16 +751,19 @@ struct HybridChoice {
     HybridStats stats;
     std::size_t tried = 0;
     bool on = true;
+    Isa isa = Isa::best;  // the single-ray kernels' (a batch's forced ISA), for the rays a walk hands over
+    HybridChoice() = default;
+    explicit HybridChoice(Isa kernels) : isa(kernels) {}
     // intersect_hybrid / occluded_hybrid while the choice is on, learning from the sample; false when the rays
     // go alone.
     // The origins may lie max_origin_spread apart (the batches allow hybrid_origin_spread times a packet's).
     bool intersect(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, float max_origin_spread,
                    Hit<float>* hits) {
-        return on && learn(intersect_hybrid(nodes, blocks, rays, hits, max_origin_spread, sampling() ? &stats : nullptr));
+        return on && learn(intersect_hybrid(nodes, blocks, rays, hits, max_origin_spread, sampling() ? &stats : nullptr, isa));
     }
     bool occluded(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, float max_origin_spread,
                   bool* result) {
-        return on && learn(occluded_hybrid(nodes, blocks, rays, result, max_origin_spread, sampling() ? &stats : nullptr));
+        return on && learn(occluded_hybrid(nodes, blocks, rays, result, max_origin_spread, sampling() ? &stats : nullptr, isa));
     }
 
 private:
