@@ -27,7 +27,8 @@ cmake -S . -B build/tsan -G Ninja "${SAN_FLAGS[@]}" -DBOXWOOD_SANITIZE=thread >/
 cmake --build build/tsan -j "$JOBS" --target test_thread_pool test_binned_sah test_lbvh test_ploc test_morton_sort \
     test_scene test_refit test_vertex_refit test_dynamic_tree test_update_policy test_wide_traverse test_closest_point test_packet
 TSAN_REGEX="ThreadPool|Parallel|BinnedSah\\.|RadixSort|Scene\\.BatchEqualsSingleAcrossThreads|RefitThreads\\."
-TSAN_REGEX+="|VertexRefit\\.EqualsRefitFromTriangles|DynamicTreeThreads\\.|UpdatePolicy\\.PartialRebuildBytesDoNotDependOnThreads"
+TSAN_REGEX+="|VertexRefit\\.EqualsRefitFromTriangles|VertexRefit\\.MapFromThreadsEqualsTheSerialMap|DynamicTreeThreads\\."
+TSAN_REGEX+="|UpdatePolicy\\.PartialRebuildBytesDoNotDependOnThreads|Refit\\.CompressedNodesAreQuantizedAgainFromTheMovedBoxes"
 TSAN_REGEX+="|WideTraverse\\.BatchesAndConcurrentQueries|BatchesAndThreadsAgree|ThreadCountDoesNotChangeBytes"
 TSAN_REGEX+="|PacketTest\\.BatchesGiveTheSameResultsWithPacketsOnAndOff|PacketTest\\.BatchesTakeTheHybridWalkAndAgree"
 TSAN_OPTIONS=halt_on_error=1 ctest --test-dir build/tsan --output-on-failure -j "$JOBS" --no-tests=error -R "$TSAN_REGEX"
