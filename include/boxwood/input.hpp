@@ -12,7 +12,12 @@
 #include <span>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <vector>
+
+#if defined(__SSE2__)
+#include <immintrin.h>
+#endif
 
 #include "boxwood/math/ray.hpp"
 #include "boxwood/parallel/thread_pool.hpp"
@@ -114,8 +119,27 @@ template <class T>
     return r.dir.x == T(0) && r.dir.y == T(0) && r.dir.z == T(0);
 }
 template <class T>
-[[nodiscard]] bool bad_ray(const Ray<T>& r) {
+[[nodiscard]] bool bad_ray_scalar(const Ray<T>& r) {
     return !is_finite(r.org) || !is_finite(r.dir) || zero_direction(r) || std::isnan(r.tmin) || std::isnan(r.tmax);
+}
+template <class T>
+[[nodiscard]] bool bad_ray(const Ray<T>& r) {
+#if defined(__SSE2__)
+    if constexpr (std::is_same_v<T, float>) {
+        // The same test on the ray's two halves (org, tmin) and (dir, tmax) at once: |x| < inf fails for an
+        // infinite or NaN component, x == x only for NaN. Twelve compares and branches per ray were a fifth of
+        // a conference-room diffuse ray's time in a batch (tests/cpp/test_input.cpp checks both forms agree).
+        static_assert(sizeof(Ray<float>) == 8 * sizeof(float), "a ray is eight floats: org, tmin, dir, tmax");
+        const __m128 a = _mm_loadu_ps(&r.org.x), b = _mm_loadu_ps(&r.dir.x);
+        const __m128 inf = _mm_set1_ps(std::numeric_limits<float>::infinity()), sign = _mm_set1_ps(-0.0f);
+        const int finite = _mm_movemask_ps(_mm_cmplt_ps(_mm_andnot_ps(sign, a), inf)) |
+                           _mm_movemask_ps(_mm_cmplt_ps(_mm_andnot_ps(sign, b), inf)) << 4;
+        const int ordered = _mm_movemask_ps(_mm_cmpord_ps(a, a)) | _mm_movemask_ps(_mm_cmpord_ps(b, b)) << 4;
+        const int zero = _mm_movemask_ps(_mm_cmpeq_ps(b, _mm_setzero_ps())) & 0x7;
+        return (finite & 0x77) != 0x77 || (ordered & 0x88) != 0x88 || zero == 0x7;
+    }
+#endif
+    return bad_ray_scalar(r);
 }
 template <class T>
 [[noreturn]] void throw_bad_ray(std::size_t index, const Ray<T>& r) {

@@ -248,6 +248,45 @@ TEST(InputRays, NonFiniteOriginOrDirectionOrNaNIntervalIsRejected) {
     EXPECT_EQ(first_bad([&](Ray<float>& r) { r.tmax = nan; }), 11u);
 }
 
+// The vector form of the ray check (float, SSE) says what the scalar one says, for every special value in
+// every one of a ray's eight floats, alone and mixed.
+TEST(InputRays, VectorCheckEqualsTheScalarCheck) {
+    const float inf = std::numeric_limits<float>::infinity(), nan = std::numeric_limits<float>::quiet_NaN();
+    const std::vector<float> values = {0.0f, -0.0f, 1.0f, -2.5f, 1e-30f, std::numeric_limits<float>::denorm_min(),
+                                       std::numeric_limits<float>::max(), -std::numeric_limits<float>::max(), inf, -inf, nan};
+    auto slots = [](Ray<float>& r) {
+        return std::array<float*, 8>{&r.org.x, &r.org.y, &r.org.z, &r.tmin, &r.dir.x, &r.dir.y, &r.dir.z, &r.tmax};
+    };
+    std::size_t bad = 0, checked = 0;
+    auto check = [&](const Ray<float>& r) {
+        const bool scalar = detail::bad_ray_scalar(r);
+        ASSERT_EQ(detail::bad_ray(r), scalar) << r.org.x << " " << r.org.y << " " << r.org.z << " " << r.tmin << " "
+                                              << r.dir.x << " " << r.dir.y << " " << r.dir.z << " " << r.tmax;
+        bad += scalar;
+        ++checked;
+    };
+    // One slot at a time, and every pair of slots, set to each value over a good ray.
+    const Ray<float> good{{1, 2, 3}, 0.0f, {0, 0, 1}, inf};
+    for (std::size_t a = 0; a < 8; ++a)
+        for (std::size_t b = a; b < 8; ++b)
+            for (const float x : values)
+                for (const float y : values) {
+                    Ray<float> r = good;
+                    *slots(r)[a] = x;
+                    *slots(r)[b] = y;
+                    check(r);
+                }
+    // Directions made of zeros and signed zeros only (zero length), and with one tiny component (not).
+    for (unsigned mask = 0; mask < 8; ++mask)
+        for (const float t : {0.0f, -0.0f, 1e-30f}) {
+            Ray<float> r = good;
+            r.dir = {mask & 1 ? t : 0.0f, mask & 2 ? -0.0f : 0.0f, mask & 4 ? t : -0.0f};
+            check(r);
+        }
+    EXPECT_GT(bad, checked / 4);       // both kinds were seen
+    EXPECT_LT(bad, checked - checked / 10);
+}
+
 TEST(InputRays, FirstBadRayIsFoundAcrossParallelChunks) {
     std::vector<Ray<float>> rays = good_rays(150000);
     for (std::size_t i : {140000u, 33000u, 70001u}) rays[i].dir = {0, 0, 0};
