@@ -127,8 +127,9 @@ template <class T>
 #if defined(__SSE2__)
     if constexpr (std::is_same_v<T, float>) {
         // The same test on the ray's two halves (org, tmin) and (dir, tmax) at once: |x| < inf fails for an
-        // infinite or NaN component, x == x only for NaN. Twelve compares and branches per ray were a fifth of
-        // a conference-room diffuse ray's time in a batch (tests/cpp/test_input.cpp checks both forms agree).
+        // infinite or NaN component, x == x only for NaN. The scalar form's twelve compares and branches per ray
+        // were a sixth of the time of a camera ray traced alone in a batch (the conference room, packets off:
+        // 41 -> 50 Mrays/s); tests/cpp/test_input.cpp checks that both forms agree.
         static_assert(sizeof(Ray<float>) == 8 * sizeof(float), "a ray is eight floats: org, tmin, dir, tmax");
         const __m128 a = _mm_loadu_ps(&r.org.x), b = _mm_loadu_ps(&r.dir.x);
         const __m128 inf = _mm_set1_ps(std::numeric_limits<float>::infinity()), sign = _mm_set1_ps(-0.0f);
