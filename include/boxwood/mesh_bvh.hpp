@@ -146,10 +146,12 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, 
         throw std::invalid_argument("counters must have one entry per ray");
     using Result = decltype(trace(std::declval<const Ray<T>&>(), static_cast<TraversalCounters*>(nullptr)));
     std::atomic<std::size_t> first_bad{InputError::npos};
+    const auto tracer = trace;  // a local copy (see trace_each)
+    TraversalCounters* const counted = counters.empty() ? nullptr : counters.data();
     auto traced = [&](std::size_t i, const Ray<T>& ray) {
-        TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
+        TraversalCounters* c = counted ? counted + i : nullptr;
         if (c) *c = {};
-        write(i, ray, trace(ray, c));
+        write(i, ray, tracer(ray, c));
     };
     auto one = [&](std::size_t i, const Ray<T>& ray) {
         if (!bad_ray(ray)) return traced(i, ray);
@@ -188,7 +190,9 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
             using Result = std::conditional_t<AnyHit, bool, Hit<float>>;
             return each_ray<T>(
                 count, ray_at,
-                [&](const Ray<T>& ray, TraversalCounters* c) {
+                // By value: each_ray keeps its own copy, whose members can stay in registers across the
+                // kernel calls (through references they were loaded again after every ray).
+                [kernel, nodes, blocks](const Ray<T>& ray, TraversalCounters* c) {
                     Hit<T> hit;
                     const bool any = kernel(nodes, blocks, ray, hit, c);
                     if constexpr (AnyHit) return any;
