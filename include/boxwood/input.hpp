@@ -54,6 +54,14 @@ std::size_t first_bad(std::size_t n, Bad&& bad, ThreadPool* pool) {
         if (f != InputError::npos) return f;
     return InputError::npos;
 }
+
+// The error for face `index` = f, which refers to a vertex outside [0, vertex_count).
+[[noreturn]] inline void throw_bad_face(std::size_t index, const std::array<std::int64_t, 3>& f, std::size_t vertex_count) {
+    throw InputError("faces", index,
+                     "faces[" + std::to_string(index) + "] = (" + std::to_string(f[0]) + ", " + std::to_string(f[1]) +
+                         ", " + std::to_string(f[2]) + ") refers to a vertex outside [0, " +
+                         std::to_string(vertex_count) + ")");
+}
 }  // namespace detail
 
 // Gathers an indexed triangle mesh into triangles (in face order), checking it first.
@@ -94,13 +102,8 @@ void make_triangles_into(std::vector<Triangle<T>>& tris, std::size_t vertex_coun
             tris[i] = is_degenerate(tri) ? canonical_degenerate(tri) : tri;
             return false;
         }, pool);
-        bad != InputError::npos) {
-        const std::array<std::int64_t, 3> f = face(bad);
-        throw InputError("faces", bad,
-                         "faces[" + std::to_string(bad) + "] = (" + std::to_string(f[0]) + ", " + std::to_string(f[1]) +
-                             ", " + std::to_string(f[2]) + ") refers to a vertex outside [0, " +
-                             std::to_string(vertex_count) + ")");
-    }
+        bad != InputError::npos)
+        detail::throw_bad_face(bad, face(bad), vertex_count);
 }
 
 template <class T, class VertexAt, class FaceAt>

@@ -16,6 +16,7 @@
 #include "boxwood/build/node_storage.hpp"
 #include "boxwood/build/wide_collapse.hpp"
 #include "boxwood/bvh.hpp"
+#include "boxwood/input.hpp"
 #include "boxwood/node/wide.hpp"
 #include "boxwood/parallel/thread_pool.hpp"
 #include "boxwood/primitive/triangle_block.hpp"
@@ -187,23 +188,14 @@ void refit_wide_inner(WideMeshBvh<WideNode<N>>& bvh, bool ordered) {
 
 // Throws std::invalid_argument unless every id the blocks hold (padding aside) is below `count`.
 inline void check_block_ids(const std::vector<TriangleBlock>& blocks, std::size_t count, ThreadPool* pool) {
-    std::atomic<std::size_t> first_bad{blocks.size()};
-    parallel_for(pool, 0, blocks.size(), 1 << 14, [&](std::size_t b, std::size_t e) {
-        for (std::size_t k = b; k < e; ++k)
-            for (const std::uint32_t id : blocks[k].prim)
-                if (id != invalid_id && id >= count) {
-                    std::size_t seen = first_bad.load(std::memory_order_relaxed);
-                    while (k < seen && !first_bad.compare_exchange_weak(seen, k, std::memory_order_relaxed)) {
-                    }
-                    return;
-                }
-    });
-    if (const std::size_t k = first_bad.load(); k < blocks.size())
-        for (const std::uint32_t id : blocks[k].prim)
-            if (id != invalid_id && id >= count)
-                throw std::invalid_argument("refit_wide: the tree holds triangle " + std::to_string(id) + " (block " +
-                                            std::to_string(k) + ") but only " + std::to_string(count) +
-                                            " triangles were given");
+    auto bad_id = [count](std::uint32_t id) { return id != invalid_id && id >= count; };
+    const std::size_t k = first_bad(blocks.size(), [&](std::size_t b) {
+        return std::any_of(std::begin(blocks[b].prim), std::end(blocks[b].prim), bad_id);
+    }, pool);
+    if (k == InputError::npos) return;
+    const std::uint32_t id = *std::find_if(std::begin(blocks[k].prim), std::end(blocks[k].prim), bad_id);
+    throw std::invalid_argument("refit_wide: the tree holds triangle " + std::to_string(id) + " (block " +
+                                std::to_string(k) + ") but only " + std::to_string(count) + " triangles were given");
 }
 
 // refit_wide (below) with the lanes read through `lanes`.

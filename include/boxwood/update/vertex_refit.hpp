@@ -153,47 +153,34 @@ template <class FaceAt>
                                         " more than once (a spatial split build); refit from triangles instead");
         slot_of[id] = std::uint32_t(s);
     }
-    // Each face's vertex offsets, and its largest index, per chunk; the first bad face of each chunk.
-    constexpr std::size_t face_grain = 1 << 14;
-    const std::size_t chunks = (face_count + face_grain - 1) / face_grain;
+    // Each face's vertex offsets, read once in face order; checked in that order, so the error names the first
+    // bad face whatever the tree.
     std::vector<Corners> corners_of(face_count);
-    std::vector<std::uint32_t> chunk_max(chunks, 0);
-    std::vector<std::size_t> chunk_bad(chunks, InputError::npos);
     const auto n = static_cast<std::int64_t>(vertex_count);
-    parallel_for(pool, 0, face_count, face_grain, [&](std::size_t b, std::size_t e) {
-        std::uint32_t top = 0;
-        for (std::size_t id = b; id < e; ++id) {
+    if (const std::size_t bad = detail::first_bad(face_count, [&](std::size_t id) {
             const std::array<std::int64_t, 3> f = face(id);
-            if (f[0] < 0 || f[1] < 0 || f[2] < 0 || f[0] >= n || f[1] >= n || f[2] >= n) {
-                chunk_bad[b / face_grain] = id;
-                return;
-            }
+            if (f[0] < 0 || f[1] < 0 || f[2] < 0 || f[0] >= n || f[1] >= n || f[2] >= n) return true;
             corners_of[id] = {3 * std::uint32_t(f[0]), 3 * std::uint32_t(f[1]), 3 * std::uint32_t(f[2])};
-            top = std::max({top, std::uint32_t(f[0]), std::uint32_t(f[1]), std::uint32_t(f[2])});
-        }
-        chunk_max[b / face_grain] = top;
-    });
-    // Checked in the caller's face order, so the error names the first bad face whatever the tree.
-    for (const std::size_t id : chunk_bad) {
-        if (id == InputError::npos) continue;
-        const std::array<std::int64_t, 3> f = face(id);
-        throw InputError("faces", id,
-                         "faces[" + std::to_string(id) + "] = (" + std::to_string(f[0]) + ", " + std::to_string(f[1]) +
-                             ", " + std::to_string(f[2]) + ") refers to a vertex outside [0, " +
-                             std::to_string(vertex_count) + ")");
-    }
+            return false;
+        }, pool);
+        bad != InputError::npos)
+        detail::throw_bad_face(bad, face(bad), vertex_count);
     VertexRefitMap map;
-    for (const std::uint32_t top : chunk_max) map.max_vertex = std::max(map.max_vertex, top);
     const std::size_t block_count = mesh.wide.blocks.size();
     map.corners.resize(block_count * TriangleBlock::lanes);
     map.lanes.assign(block_count, 0);
     map.slots.resize(block_count * TriangleBlock::lanes);
-    // The lanes, by blocks in parallel; a block that breaks the rules (an id out of range, no triangle in lane
-    // 0) is noted and reported after.
-    std::atomic<bool> broken{false};
-    std::atomic<std::size_t> covered{0};
-    parallel_for(pool, 0, block_count, 1 << 12, [&](std::size_t b, std::size_t e) {
+    // The lanes, by blocks in parallel, with per chunk the real lanes and the largest vertex offset; a block
+    // that breaks the rules (an id out of range, no triangle in lane 0) is noted and reported after.
+    constexpr std::size_t block_grain = 1 << 12;
+    struct Tally {
         std::size_t real = 0;
+        std::uint32_t top = 0;
+    };
+    std::vector<Tally> tallies((block_count + block_grain - 1) / block_grain);
+    std::atomic<bool> broken{false};
+    parallel_for(pool, 0, block_count, block_grain, [&](std::size_t b, std::size_t e) {
+        Tally tally;
         for (std::size_t k = b; k < e; ++k) {
             const TriangleBlock& block = mesh.wide.blocks[k];
             for (std::size_t l = 0; l < TriangleBlock::lanes; ++l) {
@@ -211,17 +198,25 @@ template <class FaceAt>
                     map.slots[at] = invalid_id;
                     continue;
                 }
-                map.corners[at] = corners_of[id];
+                const Corners& c = corners_of[id];
+                map.corners[at] = c;
                 map.lanes[k] = std::uint8_t(map.lanes[k] | (1u << l));
                 map.slots[at] = slot_of[id];
-                ++real;
+                tally.top = std::max({tally.top, c[0], c[1], c[2]});
+                ++tally.real;
             }
         }
-        covered.fetch_add(real, std::memory_order_relaxed);
+        tallies[b / block_grain] = tally;
     });
     if (broken.load()) throw std::logic_error("a wide block without a triangle in lane 0, or with an id outside the mesh (call refresh_wide)");
-    // Every slot exactly once: as many real lanes as slots, none seen twice.
-    if (covered.load() != slot_count)
+    // Every slot exactly once: as many real lanes as slots, none seen twice. The lanes then hold every face
+    // (slot_of is one to one), so their largest offset is that of the faces.
+    std::size_t covered = 0;
+    for (const Tally& t : tallies) {
+        covered += t.real;
+        map.max_vertex = std::max(map.max_vertex, t.top / 3);
+    }
+    if (covered != slot_count)
         throw std::logic_error("the wide form does not hold every triangle of the binary tree (call refresh_wide)");
     std::vector<std::uint8_t> seen(slot_count, 0);
     for (const std::uint32_t s : map.slots) {
