@@ -43,21 +43,24 @@ struct SlabRay {
 // +inf on either side of the origin; f (with its rounding) is non-decreasing, so widening the minimum instead
 // gives the same bits for one multiply. The branch is the same for a whole ray, and GCC unswitches the loops
 // over it.
+//
+// Always inlined: called, it takes the ray's broadcasts from memory and the kernel spills around the call
+// (GCC inlined it for some node types and ISAs and not others: the compressed nodes' kernels called it).
 template <class L, class Node>
-BOXWOOD_WIDE_TARGET inline unsigned hit_children(const Node& node, const WideRay& r, const SlabRay<L>& s,
+[[gnu::always_inline]] BOXWOOD_WIDE_TARGET inline unsigned hit_children(const Node& node, const WideRay& r, const SlabRay<L>& s,
                                                  typename L::vf box_tmax, typename L::vf& tn) {
     using vf = typename L::vf;
     vf t0[3], t1[3];
-    for (int a = 0; a < 3; ++a) t0[a] = L::mul(L::sub(L::row(node, r.near_row[a]), s.org[a]), s.inv[a]);
+    for (int a = 0; a < 3; ++a) t0[a] = L::mul(L::sub(L::row(node, r.near_row[a], a), s.org[a]), s.inv[a]);
     tn = L::max(t0[2], L::max(t0[1], L::max(t0[0], s.tmin)));
     if (s.forward) {
-        for (int a = 0; a < 3; ++a) t1[a] = L::mul(L::sub(L::row(node, r.far_row[a]), s.org[a]), s.inv_far[a]);
+        for (int a = 0; a < 3; ++a) t1[a] = L::mul(L::sub(L::row(node, r.far_row[a], a), s.org[a]), s.inv_far[a]);
         const vf tf = L::min(t1[2], L::min(t1[1], L::min(t1[0], box_tmax)));
         return L::le(tn, tf) & L::valid(node);
     }
     const vf ahead = L::set1(1.0f + 2.0f * gamma_bound<float>(3));
     const vf behind = L::set1(1.0f - 2.0f * gamma_bound<float>(3));
-    for (int a = 0; a < 3; ++a) t1[a] = L::mul(L::sub(L::row(node, r.far_row[a]), s.org[a]), s.inv[a]);
+    for (int a = 0; a < 3; ++a) t1[a] = L::mul(L::sub(L::row(node, r.far_row[a], a), s.org[a]), s.inv[a]);
     const vf t1_min = L::min(t1[2], L::min(t1[1], L::min(t1[0], L::set1(std::numeric_limits<float>::infinity()))));
     const vf tf = L::min(L::mul(t1_min, L::select_negative(t1_min, behind, ahead)), box_tmax);
     return L::le(tn, tf) & L::valid(node);
