@@ -3,6 +3,7 @@
 // form of the same tree: what every query reads. Ray queries on a MeshBvh use the wide form when it is
 // there (the default for float) and the binary tree otherwise; the other queries (closest point, overlap,
 // collision...) read the binary tree.
+#include <algorithm>
 #include <atomic>
 #include <concepts>
 #include <cstddef>
@@ -139,9 +140,15 @@ namespace detail {
 // `packets`, each chunk is taken eight rays at a time and packet(i, results, hybrid) tries rays [i, i + 8) as
 // one packet or one hybrid walk (packet.hpp; `hybrid` is the chunk's HybridChoice), returning false when
 // they take neither, and then they go alone; it must refuse any bad ray.
+//
+// When options.order calls for it (detail::sort_batch, over a tree of tree_bytes inside `scene`), the rays
+// are traced alone in sorted order, a block at a time (traverse/ray_order.hpp; a reader may offer
+// `void prefetch(i) const` to have ray i asked for ahead); each result is still written to its ray's index, and
+// a bad ray is still named by its index.
 template <class T, class RayAt, class Trace, class Packet, class Write>
 void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, bool packets, Write& write,
-              ThreadPool* pool, const BatchOptions& options, std::span<TraversalCounters> counters) {
+              ThreadPool* pool, const BatchOptions& options, std::span<TraversalCounters> counters,
+              const Aabb<T>& scene, std::size_t tree_bytes) {
     if (!counters.empty() && counters.size() != count)
         throw std::invalid_argument("counters must have one entry per ray");
     using Result = decltype(trace(std::declval<const Ray<T>&>(), static_cast<TraversalCounters*>(nullptr)));
@@ -153,26 +160,59 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, 
         if (c) *c = {};
         write(i, ray, tracer(ray, c));
     };
-    auto one = [&](std::size_t i, const Ray<T>& ray) {
-        if (!bad_ray(ray)) return traced(i, ray);
+    auto note_bad = [&](std::size_t i) {
         std::size_t seen = first_bad.load(std::memory_order_relaxed);
         while (i < seen && !first_bad.compare_exchange_weak(seen, i, std::memory_order_relaxed)) {}
     };
-    parallel_for(pool, 0, count, options.chunk, [&](std::size_t b, std::size_t e) {
-        HybridChoice hybrid;  // per chunk, so that the choice does not depend on the thread count
-        for_each_group(b, e, packets, [&](std::size_t i) {
-            // A packet is only ever made of good rays (make_packet checks them in lanes), so the rays of a
-            // packet need no check of their own (it was a tenth of a camera ray's time); the others are
-            // checked one by one.
-            Result results[packet_width];
-            if (packet(i, results, hybrid)) {
-                for (std::size_t k = 0; k < packet_width; ++k) write(i + k, ray_at(i + k), results[k]);
-                return true;
+    auto one = [&](std::size_t i, const Ray<T>& ray) {
+        if (!bad_ray(ray)) return traced(i, ray);
+        note_bad(i);
+    };
+    if (sort_batch<T>(options.order, count, ray_at, scene, tree_bytes)) {
+        const ScratchArray<std::uint32_t> sorted = sort_rays<T>(count, ray_at, scene, pool, options.threads);
+        const std::uint32_t* order = sorted.data();
+        parallel_for(pool, 0, count, std::max(options.chunk, ray_order_block), [&](std::size_t b, std::size_t e) {
+            constexpr std::size_t B = ray_order_block;
+            Ray<T> block[B];
+            Result out[B];
+            bool good[B];
+            prefetch_rays(ray_at, order, b, std::min(b + B, e));
+            for (std::size_t s = b; s < e; s += B) {
+                const std::size_t n = std::min(B, e - s);
+                for (std::size_t k = 0; k < n; ++k) block[k] = ray_at(order[s + k]);
+                prefetch_rays(ray_at, order, s + n, std::min(s + n + B, e));
+                for (std::size_t k = 0; k < n; ++k) {
+                    const std::size_t i = order[s + k];
+                    good[k] = !bad_ray(block[k]);
+                    if (!good[k]) {
+                        note_bad(i);
+                        continue;
+                    }
+                    TraversalCounters* c = counted ? counted + i : nullptr;
+                    if (c) *c = {};
+                    out[k] = tracer(block[k], c);
+                }
+                for (std::size_t k = 0; k < n; ++k)
+                    if (good[k]) write(std::size_t(order[s + k]), block[k], out[k]);
             }
-            for (std::size_t k = 0; k < packet_width; ++k) one(i + k, ray_at(i + k));
-            return false;
-        }, [&](std::size_t i) { one(i, ray_at(i)); });
-    }, options.threads);
+        }, options.threads);
+    } else {
+        parallel_for(pool, 0, count, options.chunk, [&](std::size_t b, std::size_t e) {
+            HybridChoice hybrid;  // per chunk, so that the choice does not depend on the thread count
+            for_each_group(b, e, packets, [&](std::size_t i) {
+                // A packet is only ever made of good rays (make_packet checks them in lanes), so the rays of a
+                // packet need no check of their own (it was a tenth of a camera ray's time); the others are
+                // checked one by one.
+                Result results[packet_width];
+                if (packet(i, results, hybrid)) {
+                    for (std::size_t k = 0; k < packet_width; ++k) write(i + k, ray_at(i + k), results[k]);
+                    return true;
+                }
+                for (std::size_t k = 0; k < packet_width; ++k) one(i + k, ray_at(i + k));
+                return false;
+            }, [&](std::size_t i) { one(i, ray_at(i)); });
+        }, options.threads);
+    }
     if (const std::size_t bad = first_bad.load(); bad != InputError::npos) throw_bad_ray<T>(bad, ray_at(bad));
 }
 
@@ -220,7 +260,7 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
                         return made || hybrid.intersect(nodes, blocks, rays, hybrid_origin_spread * spread, results);
                     }
                 },
-                packets, write, pool, options, counters);
+                packets, write, pool, options, counters, nodes[0].union_box(), mesh.wide.bytes());
         }
     }
     const std::span<const Triangle<T>> tris(mesh.triangles);
@@ -230,7 +270,8 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
             if constexpr (AnyHit) return occluded(mesh.bvh, tris, ray, c);
             else return intersect(mesh.bvh, tris, ray, c);
         },
-        [](std::size_t, auto*, HybridChoice&) { return false; }, false, write, pool, options, counters);
+        [](std::size_t, auto*, HybridChoice&) { return false; }, false, write, pool, options, counters,
+        mesh.bvh.nodes.empty() ? Aabb<T>{} : mesh.bvh.nodes[0].bounds(), tree_bytes(mesh.bvh, tris));
 }
 }  // namespace detail
 

@@ -314,6 +314,11 @@ void intersect_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> r
                      Isa isa = Isa::best) {
     if (hits.size() != rays.size() || (!counters.empty() && counters.size() != rays.size()))
         throw std::invalid_argument("intersect_batch: output spans must match the ray count");
+    if (!bvh.empty() && detail::batch_in_ray_order<float>(rays, hits, counters, bvh.nodes[0].union_box(), bvh.bytes(), pool, options,
+                                                         [&](auto r, auto h, auto c, const BatchOptions& o) {
+                                                             intersect_batch(bvh, r, h, pool, o, c, isa);
+                                                         }))
+        return;
     const WideKernel<Node> kernel = wide_kernel<Node, false>(isa);
     const float spread = detail::batch_packet_spread(bvh, options, counters, isa);
     auto single = [&](std::size_t i) {
@@ -345,6 +350,11 @@ void occluded_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> ra
                     Isa isa = Isa::best) {
     if (result.size() != rays.size() || (!counters.empty() && counters.size() != rays.size()))
         throw std::invalid_argument("occluded_batch: output spans must match the ray count");
+    if (!bvh.empty() && detail::batch_in_ray_order<float>(rays, result, counters, bvh.nodes[0].union_box(), bvh.bytes(), pool, options,
+                                                         [&](auto r, auto o_, auto c, const BatchOptions& o) {
+                                                             occluded_batch(bvh, r, o_, pool, o, c, isa);
+                                                         }))
+        return;
     const WideKernel<Node> kernel = wide_kernel<Node, true>(isa);
     const float spread = detail::batch_packet_spread(bvh, options, counters, isa);
     auto single = [&](std::size_t i) {

@@ -329,7 +329,7 @@ class BVH:
 
     def intersect(self, origins, directions=None, tmin=0.0, tmax=np.inf, threads: int | None = None,
                   stats: bool = False, want_point: bool = False, want_normal: bool = False,
-                  out: Hits | None = None) -> Hits:
+                  out: Hits | None = None, ray_order: str = "auto") -> Hits:
         """Closest hit of each ray origin + t * direction, t in (tmin, tmax).
 
         Args:
@@ -347,6 +347,12 @@ class BVH:
                 NumPy arrays of the tree's dtype (int32 for ``prim_id``) and the right shape. It is returned.
                 This saves allocating 16 bytes a ray (float32) and the page faults of first writing them,
                 which on camera rays is a tenth of the call.
+            ray_order: ``"auto"`` (the default) traces a batch of 32,768 rays or more sorted by origin and
+                direction when its neighbouring rays start far apart (random rays, bounces gathered from many
+                paths) and the tree is 12 MiB or more (about 200k triangles: smaller trees stay in cache
+                anyway); ``"sorted"`` always sorts, ``"input"`` never. The results are the same, each at its
+                ray's index; sorting scattered rays over large meshes is 1.1-1.4x faster. Camera rays and
+                secondary rays kept in pixel order are already coherent and stay as they are.
 
         Returns:
             :class:`Hits`: ``t`` (inf on a miss), ``prim_id`` (int32, -1 on a miss), ``u``, ``v`` in the
@@ -374,7 +380,7 @@ class BVH:
             point = _out_array(out, "point", (n, 3), ft, True) if want_point else None
             normal = _out_array(out, "normal", (n, 3), ft, True) if want_normal else None
         counters = np.zeros((n, 2), np.uint32) if stats else None
-        self._impl.intersect(o, d, lo, hi, t, prim, u, v, _threads(threads), counters, point, normal)
+        self._impl.intersect(o, d, lo, hi, t, prim, u, v, _threads(threads), counters, point, normal, ray_order)
         visited, tested = (counters[:, 0].copy(), counters[:, 1].copy()) if stats else (None, None)
         if out is None:
             return Hits(t, prim, u, v, point, normal, visited, tested)
@@ -382,18 +388,18 @@ class BVH:
         return out
 
     def occluded(self, origins, directions=None, tmin=0.0, tmax=np.inf, threads: int | None = None,
-                 out: np.ndarray | None = None) -> np.ndarray:
+                 out: np.ndarray | None = None, ray_order: str = "auto") -> np.ndarray:
         """Whether anything lies on each ray within (tmin, tmax): an (n,) bool array.
 
-        Stops at the first hit found, so it is faster than ``intersect``. Arguments as for ``intersect``;
-        ``out``, when given, is a C-contiguous writable (n,) bool array to write into, and is returned.
+        Stops at the first hit found, so it is faster than ``intersect``. Arguments (``ray_order`` too) as for
+        ``intersect``; ``out``, when given, is a C-contiguous writable (n,) bool array to write into, and is returned.
         """
         o, d, lo, hi = self._rays(origins, directions, tmin, tmax)
         if out is None:
             out = np.empty(len(o), np.bool_)
         else:
             _check_out(out, "out", (len(o),), np.bool_)
-        self._impl.occluded(o, d, lo, hi, out, _threads(threads), None)
+        self._impl.occluded(o, d, lo, hi, out, _threads(threads), None, ray_order)
         return out
 
     # ---- point, region and ray-all queries (include/boxwood/query/) ----

@@ -15,6 +15,7 @@
 
 #include "boxwood/build/builder.hpp"
 #include "boxwood/parallel/thread_pool.hpp"
+#include "boxwood/traverse/batch.hpp"
 
 namespace boxwood::python {
 
@@ -31,6 +32,10 @@ std::size_t pool_size();
 
 // threads=None -> 0 (the whole pool), threads=k -> k (>= 1).
 std::size_t resolve_threads(nb::handle threads);
+
+// A ray batch's options from its Python arguments: threads as resolve_threads, ray_order "auto", "input" or
+// "sorted" (traverse/ray_order.hpp; anything else: ValueError).
+BatchOptions batch_options(nb::handle threads, const std::string& ray_order);
 
 // ---- input arrays ----
 

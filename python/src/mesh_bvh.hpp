@@ -351,8 +351,8 @@ public:
     // Fills t, prim_id, u, v (and counters, points, normals when given) for each ray.
     void intersect(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin, const AnyArray& tmax,
                    Out1D<T> t, Out1D<std::int32_t> prim, Out1D<T> u, Out1D<T> v, nb::handle threads,
-                   nb::object counters, nb::object points, nb::object normals) {
-        const BatchOptions options{resolve_threads(threads)};
+                   nb::object counters, nb::object points, nb::object normals, const std::string& ray_order) {
+        const BatchOptions options = batch_options(threads, ray_order);
         const std::shared_ptr<ThreadPool> lease = pool_lease();
         const RayViews rays = ray_views(origins, directions, tmin, tmax);
         const std::size_t n = rays.size();
@@ -403,8 +403,8 @@ public:
     }
 
     void occluded(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin, const AnyArray& tmax,
-                  Out1D<bool> out, nb::handle threads, nb::object counters) {
-        const BatchOptions options{resolve_threads(threads)};
+                  Out1D<bool> out, nb::handle threads, nb::object counters, const std::string& ray_order) {
+        const BatchOptions options = batch_options(threads, ray_order);
         const std::shared_ptr<ThreadPool> lease = pool_lease();
         const RayViews rays = ray_views(origins, directions, tmin, tmax);
         const std::size_t n = rays.size();
@@ -552,6 +552,12 @@ public:
         return wrap(std::move(*loaded));
     }
 
+    // The cache lines of a row of three floats (it may straddle two).
+    static void prefetch_row(const std::uint8_t* p) {
+        __builtin_prefetch(p);
+        __builtin_prefetch(p + 11);
+    }
+
     // Rays from arrays (checked: the first bad ray is named).
     // The caller's ray arrays read in place, ray by ray, rounded to T (shapes and dtypes checked here; values
     // by check_rays).
@@ -574,6 +580,11 @@ public:
             const auto* b = reinterpret_cast<const float*>(d + std::int64_t(i) * sd);
             return {{a[0], a[1], a[2]}, *reinterpret_cast<const float*>(lo + std::int64_t(i) * slo),
                     {b[0], b[1], b[2]}, *reinterpret_cast<const float*>(hi + std::int64_t(i) * shi)};
+        }
+        // Ray i asked for ahead (a batch traced in sorted order reads its rays scattered).
+        void prefetch(std::size_t i) const {
+            prefetch_row(o + std::int64_t(i) * so);
+            prefetch_row(d + std::int64_t(i) * sd);
         }
         // Rays [i, i + 8) as one packet: straight from the arrays where tmin and tmax are scalars (an (n, 6)
         // array's halves, say), else through copies of the rays.
@@ -598,6 +609,10 @@ public:
             const float* a = o + 3 * i;
             const float* b = d + 3 * i;
             return {{a[0], a[1], a[2]}, lo, {b[0], b[1], b[2]}, hi};
+        }
+        void prefetch(std::size_t i) const {
+            prefetch_row(reinterpret_cast<const std::uint8_t*>(o + 3 * i));
+            prefetch_row(reinterpret_cast<const std::uint8_t*>(d + 3 * i));
         }
         // Rays [i, i + 8) as one packet straight from the arrays (intersect_each's optional reader call).
         bool make_packet(std::size_t i, float spread, RayPacket& p) const
@@ -727,9 +742,9 @@ void register_mesh_bvh(nb::module_& m, const char* name) {
              "vertices"_a, "faces"_a, "builder"_a.none(), "optimizer"_a.none(), "quality"_a.none(), "settings"_a,
              "threads"_a.none())
         .def("intersect", &C::intersect, "origins"_a, "directions"_a, "tmin"_a, "tmax"_a, "t"_a, "prim_id"_a, "u"_a,
-             "v"_a, "threads"_a.none(), "counters"_a.none(), "points"_a.none(), "normals"_a.none())
+             "v"_a, "threads"_a.none(), "counters"_a.none(), "points"_a.none(), "normals"_a.none(), "ray_order"_a = "auto")
         .def("occluded", &C::occluded, "origins"_a, "directions"_a, "tmin"_a, "tmax"_a, "out"_a, "threads"_a.none(),
-             "counters"_a.none())
+             "counters"_a.none(), "ray_order"_a = "auto")
         .def("stats", &C::stats, "overlap"_a = false)
         .def("bounds", &C::bounds)
         .def("set_recipe", &C::set_recipe, "builder"_a.none(), "optimizer"_a.none(), "quality"_a.none(), "settings"_a,

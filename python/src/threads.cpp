@@ -46,6 +46,15 @@ std::size_t resolve_threads(nb::handle threads) {
     return std::size_t(n);
 }
 
+BatchOptions batch_options(nb::handle threads, const std::string& ray_order) {
+    BatchOptions options{resolve_threads(threads)};
+    if (ray_order == "auto") options.order = RayOrder::automatic;
+    else if (ray_order == "input") options.order = RayOrder::input;
+    else if (ray_order == "sorted") options.order = RayOrder::sorted;
+    else throw nb::value_error(("ray_order must be 'auto', 'input' or 'sorted', got '" + ray_order + "'").c_str());
+    return options;
+}
+
 void register_threads(nb::module_& m) {
     m.def("hardware_threads", &hardware_threads, "Hardware threads of this machine (the default pool size).");
     m.def("get_num_threads", &pool_size, "Threads in boxwood's pool: the most any call uses.");

@@ -108,3 +108,41 @@ def test_out_that_does_not_fit_names_the_field():
     with pytest.raises(ValueError, match="out"):
         bvh.occluded(o, d, out=np.empty(64, np.uint8))
     np.testing.assert_array_equal(good.t, before)  # nothing was written by the calls that failed
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_every_ray_order_gives_the_same_answers(dtype):
+    # Sorted batches (ray_order="sorted"; "auto" on scattered rays over large trees) trace the rays in another
+    # order and write each answer back to its ray's index: every field, counter and occlusion the same.
+    V, F = GENERATED["soup"](3000)
+    bvh = boxwood.BVH(V.astype(dtype), F)
+    o, d = random_rays(V, 40000, seed=5, inside=True)
+    ref = bvh.intersect(o, d, stats=True, want_point=True, want_normal=True, ray_order="input")
+    assert (ref.prim_id >= 0).sum() > 1000
+    for order in ("sorted", "auto"):
+        h = bvh.intersect(o, d, stats=True, want_point=True, want_normal=True, ray_order=order)
+        for field in ("t", "prim_id", "u", "v", "point", "normal", "nodes_visited", "prims_tested"):
+            assert np.array_equal(getattr(h, field), getattr(ref, field), equal_nan=field in ("point", "normal")), (order, field)
+        assert np.array_equal(bvh.occluded(o, d, ray_order=order), ref.prim_id >= 0), order
+    t_ref, prim_ref, margin = oracle(V, F, o[:300], d[:300])
+    sorted_hits = bvh.intersect(o[:300], d[:300], ray_order="sorted")
+    clear = margin > 1e-4
+    assert np.array_equal(sorted_hits.prim_id[clear], prim_ref[clear])
+
+
+def test_ray_order_is_checked_and_a_sorted_batch_names_the_first_bad_ray():
+    V, F = GENERATED["soup"](500)
+    bvh = boxwood.BVH(V, F)
+    o, d = random_rays(V, 5000, seed=6, inside=True)
+    with pytest.raises(ValueError, match="ray_order must be 'auto', 'input' or 'sorted', got 'random'"):
+        bvh.intersect(o, d, ray_order="random")
+    with pytest.raises(ValueError, match="ray_order must be"):
+        bvh.occluded(o, d, ray_order="")
+    o = o.copy()
+    o[3001, 1] = np.nan  # a NaN origin sorts to the first cell, ahead of lower indices
+    o[2500, 0] = np.inf
+    for order in ("sorted", "input"):
+        with pytest.raises(ValueError, match="ray 2500: origin is not finite"):
+            bvh.intersect(o, d, ray_order=order)
+        with pytest.raises(ValueError, match="ray 2500: origin is not finite"):
+            bvh.occluded(o, d, ray_order=order)

@@ -64,9 +64,11 @@ class ScratchArray {
 
 public:
     ScratchArray() = default;
-    explicit ScratchArray(std::size_t count) : size_(count) {
+    // huge_pages false: ordinary pages (for short-lived arrays, where the first huge pages of a process can
+    // cost more to get than they save).
+    explicit ScratchArray(std::size_t count, bool huge_pages = true) : size_(count) {
         const std::size_t bytes = std::max<std::size_t>(count * sizeof(T), 1);
-        const bool huge = bytes >= huge_page;
+        const bool huge = huge_pages && bytes >= huge_page;
         const Free storage{huge ? (bytes + huge_page - 1) & ~(huge_page - 1) : bytes,
                            huge ? std::max(huge_page, alignof(T)) : std::max(alignof(T), alignof(std::max_align_t))};
         data_ = {static_cast<T*>(::operator new(storage.bytes, std::align_val_t{storage.align})), storage};

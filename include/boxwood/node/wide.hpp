@@ -99,6 +99,12 @@ struct alignas(32) CompressedWideNode {
     [[nodiscard]] Aabb<float> box(std::size_t lane) const {
         return {{decode(0, lane), decode(1, lane), decode(2, lane)}, {decode(3, lane), decode(4, lane), decode(5, lane)}};
     }
+    [[nodiscard]] Aabb<float> union_box() const {
+        Aabb<float> b;
+        for (std::size_t l = 0; l < width; ++l)
+            if (valid >> l & 1u) b.extend(box(l));
+        return b;
+    }
 
     // Quantizes `node` (conservatively, see above).
     [[nodiscard]] static CompressedWideNode encode(const WideNode<8>& node) {

@@ -1,10 +1,12 @@
 #pragma once
 // Batched ray queries spread over the pool.
+#include <algorithm>
 #include <cstddef>
 #include <span>
 #include <stdexcept>
 
 #include "boxwood/parallel/thread_pool.hpp"
+#include "boxwood/traverse/ray_order.hpp"
 #include "boxwood/traverse/ray_single.hpp"
 
 namespace boxwood {
@@ -14,11 +16,67 @@ namespace boxwood {
 // `packets`: over a float mesh's 8-wide tree, eight consecutive rays that pass traverse/packet.hpp's
 // coherence test (camera rays of neighbouring pixels) are traced as one packet; the results are the same
 // (bit for bit, but for the prim of an exact tie). Off, or with counters asked for, every ray goes alone.
+// `order`: whether the rays are sorted first (traverse/ray_order.hpp; automatic: batches of scattered
+// rays); the results are the same either way, each at its ray's index.
 struct BatchOptions {
     std::size_t threads = 0;
     std::size_t chunk = 256;
     bool packets = true;
+    RayOrder order = RayOrder::automatic;
 };
+
+namespace detail {
+// When options.order calls for it (detail::sort_batch, over a tree of tree_bytes inside scene): the rays in sorted order, ray_order_block at a time,
+// through batch(rays, their results, their counters) (one thread, in input order, no packets: see
+// ray_order.hpp), each result and counter copied to its ray's index; returns whether it did. Result: Hit<T>
+// or bool.
+template <class T, class Result, class Batch>
+bool batch_in_ray_order(std::span<const Ray<T>> rays, std::span<Result> results, std::span<TraversalCounters> counters,
+                        const Aabb<T>& scene, std::size_t tree_bytes, ThreadPool* pool, const BatchOptions& options,
+                        Batch&& batch) {
+    auto ray_at = [&](std::size_t i) -> const Ray<T>& { return rays[i]; };
+    if (!sort_batch<T>(options.order, rays.size(), ray_at, scene, tree_bytes)) return false;
+    const ScratchArray<std::uint32_t> sorted = sort_rays<T>(rays.size(), ray_at, scene, pool, options.threads);
+    const std::uint32_t* order = sorted.data();
+    BatchOptions inner = options;
+    inner.threads = 1;
+    inner.order = RayOrder::input;
+    inner.packets = false;
+    struct Prefetch {  // the span's rays, for prefetch_rays
+        const Ray<T>* rays;
+        void prefetch(std::size_t i) const {
+            const char* p = reinterpret_cast<const char*>(rays + i);
+            __builtin_prefetch(p);
+            __builtin_prefetch(p + sizeof(Ray<T>) - 1);
+        }
+    } ahead{rays.data()};
+    parallel_for(pool, 0, rays.size(), std::max(options.chunk, ray_order_block), [&](std::size_t b, std::size_t e) {
+        constexpr std::size_t B = ray_order_block;
+        Ray<T> block[B];
+        Result out[B];
+        TraversalCounters work[B];
+        prefetch_rays(ahead, order, b, std::min(b + B, e));
+        for (std::size_t s = b; s < e; s += B) {
+            const std::size_t n = std::min(B, e - s);
+            for (std::size_t k = 0; k < n; ++k) block[k] = rays[order[s + k]];
+            prefetch_rays(ahead, order, s + n, std::min(s + n + B, e));
+            const std::span<TraversalCounters> c = counters.empty() ? std::span<TraversalCounters>{} : std::span(work, n);
+            batch(std::span<const Ray<T>>(block, n), std::span<Result>(out, n), c, inner);
+            for (std::size_t k = 0; k < n; ++k) {
+                results[order[s + k]] = out[k];
+                if (!counters.empty()) counters[order[s + k]] = work[k];
+            }
+        }
+    }, options.threads);
+    return true;
+}
+
+// Bytes a binary mesh tree's traversal reads from: its nodes and triangles.
+template <class T>
+[[nodiscard]] std::size_t tree_bytes(const BinaryBvh<T>& bvh, std::span<const Triangle<T>> tris) {
+    return bvh.nodes.size() * sizeof(BinaryNode<T>) + tris.size() * sizeof(Triangle<T>);
+}
+}  // namespace detail
 
 // hits[i] = intersect(rays[i]); counters, when not empty, receives each ray's work counts.
 template <class T>
@@ -27,6 +85,11 @@ void intersect_batch(const BinaryBvh<T>& bvh, std::span<const Triangle<T>> tris,
                      std::span<TraversalCounters> counters = {}) {
     if (hits.size() != rays.size() || (!counters.empty() && counters.size() != rays.size()))
         throw std::invalid_argument("intersect_batch: output spans must match the ray count");
+    if (!bvh.nodes.empty() && detail::batch_in_ray_order<T>(rays, hits, counters, bvh.nodes[0].bounds(), detail::tree_bytes(bvh, tris), pool, options,
+                                                           [&](auto r, auto h, auto c, const BatchOptions& o) {
+                                                               intersect_batch(bvh, tris, r, h, pool, o, c);
+                                                           }))
+        return;
     parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i) {
             if (!counters.empty()) counters[i] = {};
@@ -42,6 +105,11 @@ void occluded_batch(const BinaryBvh<T>& bvh, std::span<const Triangle<T>> tris, 
                     std::span<TraversalCounters> counters = {}) {
     if (result.size() != rays.size() || (!counters.empty() && counters.size() != rays.size()))
         throw std::invalid_argument("occluded_batch: output spans must match the ray count");
+    if (!bvh.nodes.empty() && detail::batch_in_ray_order<T>(rays, result, counters, bvh.nodes[0].bounds(), detail::tree_bytes(bvh, tris), pool, options,
+                                                           [&](auto r, auto o_, auto c, const BatchOptions& o) {
+                                                               occluded_batch(bvh, tris, r, o_, pool, o, c);
+                                                           }))
+        return;
     parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i) {
             if (!counters.empty()) counters[i] = {};
