@@ -1,4 +1,5 @@
 // Wide BVH benchmark: binary vs wide8 vs compressed wide8 vs wide4 on the protocol's camera and diffuse rays
+// (with, for the best ISA, the compressed node beside WideNode<8> like for like: leaves of 8, rays alone)
 // (docs/BENCHMARK_PROTOCOL.md, python/boxwood/workloads.py), closest and any hit, 1 and 2 threads,
 // median of 5 interleaved repeats. Every kernel is checked against the binary path before it is timed.
 //
@@ -109,6 +110,7 @@ int main(int argc, char** argv) {
         const double tc = seconds([&] { wc = build_wide_mesh_bvh<CompressedWideNode>(bin, {}, &pool); });
         // The leaf-size choice of the collapse: 8 primitives (two blocks) against the default 4.
         const WideMeshBvh<WideNode<8>> w8l8 = build_wide_mesh_bvh<WideNode<8>>(bin, {8}, &pool);
+        const WideMeshBvh<CompressedWideNode> wcl8 = build_wide_mesh_bvh<CompressedWideNode>(bin, {8}, &pool);
         Aabb<float> box;
         for (const auto& t : tris) box.extend(t.bounds());
         const std::vector<Ray<float>> cam = camera_rays(box, 1024, 1024);
@@ -139,9 +141,19 @@ int main(int argc, char** argv) {
             variants.push_back({"wide8/" + s, [&, isa](auto r, auto h, std::size_t th) { intersect_batch(w8, r, h, &pool, {th}, {}, isa); },
                                 [&, isa](auto r, auto o, std::size_t th) { occluded_batch(w8, r, o, &pool, {th}, {}, isa); }});
             if (isa == Isa::scalar) continue;
-            if (isa == resolve(Isa::best))
+            if (isa == resolve(Isa::best)) {
                 variants.push_back({"wide8leaf8/" + s, [&, isa](auto r, auto h, std::size_t th) { intersect_batch(w8l8, r, h, &pool, {th}, {}, isa); },
                                     [&, isa](auto r, auto o, std::size_t th) { occluded_batch(w8l8, r, o, &pool, {th}, {}, isa); }});
+                // The compressed node beside the uncompressed one like for like: the same leaves of 8, every ray
+                // alone (the compressed layout has no packet path).
+                const BatchOptions alone{.packets = false, .order = RayOrder::input};
+                variants.push_back({"wide8leaf8-alone/" + s,
+                                    [&, isa, alone](auto r, auto h, std::size_t th) { BatchOptions o = alone; o.threads = th; intersect_batch(w8l8, r, h, &pool, o, {}, isa); },
+                                    [&, isa, alone](auto r, auto o_, std::size_t th) { BatchOptions o = alone; o.threads = th; occluded_batch(w8l8, r, o_, &pool, o, {}, isa); }});
+                variants.push_back({"cwide8leaf8/" + s,
+                                    [&, isa, alone](auto r, auto h, std::size_t th) { BatchOptions o = alone; o.threads = th; intersect_batch(wcl8, r, h, &pool, o, {}, isa); },
+                                    [&, isa, alone](auto r, auto o_, std::size_t th) { BatchOptions o = alone; o.threads = th; occluded_batch(wcl8, r, o_, &pool, o, {}, isa); }});
+            }
             variants.push_back({"cwide8/" + s, [&, isa](auto r, auto h, std::size_t th) { intersect_batch(wc, r, h, &pool, {th}, {}, isa); },
                                 [&, isa](auto r, auto o, std::size_t th) { occluded_batch(wc, r, o, &pool, {th}, {}, isa); }});
             variants.push_back({"wide4/" + s, [&, isa](auto r, auto h, std::size_t th) { intersect_batch(w4, r, h, &pool, {th}, {}, isa); },
