@@ -169,33 +169,24 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, 
         note_bad(i);
     };
     if (sort_batch<T>(options.order, count, ray_at, scene, tree_bytes)) {
-        const ScratchArray<std::uint32_t> sorted = sort_rays<T>(count, ray_at, scene, pool, options.threads);
-        const std::uint32_t* order = sorted.data();
-        parallel_for(pool, 0, count, std::max(options.chunk, ray_order_block), [&](std::size_t b, std::size_t e) {
-            constexpr std::size_t B = ray_order_block;
-            Ray<T> block[B];
-            Result out[B];
-            bool good[B];
-            prefetch_rays(ray_at, order, b, std::min(b + B, e));
-            for (std::size_t s = b; s < e; s += B) {
-                const std::size_t n = std::min(B, e - s);
-                for (std::size_t k = 0; k < n; ++k) block[k] = ray_at(order[s + k]);
-                prefetch_rays(ray_at, order, s + n, std::min(s + n + B, e));
-                for (std::size_t k = 0; k < n; ++k) {
-                    const std::size_t i = order[s + k];
-                    good[k] = !bad_ray(block[k]);
-                    if (!good[k]) {
-                        note_bad(i);
-                        continue;
-                    }
-                    TraversalCounters* c = counted ? counted + i : nullptr;
-                    if (c) *c = {};
-                    out[k] = tracer(block[k], c);
+        const ScratchArray<std::uint32_t> order = sort_rays<T>(count, ray_at, scene, pool, options.threads);
+        for_sorted_blocks<T>(count, ray_at, order.data(), pool, options.threads, options.chunk,
+                             [&](const std::uint32_t* index, const Ray<T>* rays, std::size_t n) {
+            Result out[ray_order_block];
+            bool good[ray_order_block];
+            for (std::size_t k = 0; k < n; ++k) {
+                good[k] = !bad_ray(rays[k]);
+                if (!good[k]) {
+                    note_bad(index[k]);
+                    continue;
                 }
-                for (std::size_t k = 0; k < n; ++k)
-                    if (good[k]) write(std::size_t(order[s + k]), block[k], out[k]);
+                TraversalCounters* c = counted ? counted + index[k] : nullptr;
+                if (c) *c = {};
+                out[k] = tracer(rays[k], c);
             }
-        }, options.threads);
+            for (std::size_t k = 0; k < n; ++k)
+                if (good[k]) write(std::size_t(index[k]), rays[k], out[k]);
+        });
     } else {
         parallel_for(pool, 0, count, options.chunk, [&](std::size_t b, std::size_t e) {
             HybridChoice hybrid;  // per chunk, so that the choice does not depend on the thread count

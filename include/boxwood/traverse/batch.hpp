@@ -26,48 +26,32 @@ struct BatchOptions {
 };
 
 namespace detail {
-// When options.order calls for it (detail::sort_batch, over a tree of tree_bytes inside scene): the rays in sorted order, ray_order_block at a time,
-// through batch(rays, their results, their counters) (one thread, in input order, no packets: see
-// ray_order.hpp), each result and counter copied to its ray's index; returns whether it did. Result: Hit<T>
-// or bool.
+// When options.order calls for it (detail::sort_batch, over a tree of tree_bytes inside scene): the rays in
+// sorted order, ray_order_block at a time, through batch(rays, their results, their counters) (one thread, in
+// input order, no packets: see ray_order.hpp), each result and counter copied to its ray's index; returns
+// whether it did. Result: Hit<T> or bool.
 template <class T, class Result, class Batch>
 bool batch_in_ray_order(std::span<const Ray<T>> rays, std::span<Result> results, std::span<TraversalCounters> counters,
                         const Aabb<T>& scene, std::size_t tree_bytes, ThreadPool* pool, const BatchOptions& options,
                         Batch&& batch) {
-    auto ray_at = [&](std::size_t i) -> const Ray<T>& { return rays[i]; };
+    SpanRays<T> ray_at{rays.data()};
     if (!sort_batch<T>(options.order, rays.size(), ray_at, scene, tree_bytes)) return false;
-    const ScratchArray<std::uint32_t> sorted = sort_rays<T>(rays.size(), ray_at, scene, pool, options.threads);
-    const std::uint32_t* order = sorted.data();
+    const ScratchArray<std::uint32_t> order = sort_rays<T>(rays.size(), ray_at, scene, pool, options.threads);
     BatchOptions inner = options;
     inner.threads = 1;
     inner.order = RayOrder::input;
     inner.packets = false;
-    struct Prefetch {  // the span's rays, for prefetch_rays
-        const Ray<T>* rays;
-        void prefetch(std::size_t i) const {
-            const char* p = reinterpret_cast<const char*>(rays + i);
-            __builtin_prefetch(p);
-            __builtin_prefetch(p + sizeof(Ray<T>) - 1);
+    for_sorted_blocks<T>(rays.size(), ray_at, order.data(), pool, options.threads, options.chunk,
+                         [&](const std::uint32_t* index, const Ray<T>* block, std::size_t n) {
+        Result out[ray_order_block];
+        TraversalCounters work[ray_order_block];
+        const std::span<TraversalCounters> c = counters.empty() ? std::span<TraversalCounters>{} : std::span(work, n);
+        batch(std::span<const Ray<T>>(block, n), std::span<Result>(out, n), c, inner);
+        for (std::size_t k = 0; k < n; ++k) {
+            results[index[k]] = out[k];
+            if (!counters.empty()) counters[index[k]] = work[k];
         }
-    } ahead{rays.data()};
-    parallel_for(pool, 0, rays.size(), std::max(options.chunk, ray_order_block), [&](std::size_t b, std::size_t e) {
-        constexpr std::size_t B = ray_order_block;
-        Ray<T> block[B];
-        Result out[B];
-        TraversalCounters work[B];
-        prefetch_rays(ahead, order, b, std::min(b + B, e));
-        for (std::size_t s = b; s < e; s += B) {
-            const std::size_t n = std::min(B, e - s);
-            for (std::size_t k = 0; k < n; ++k) block[k] = rays[order[s + k]];
-            prefetch_rays(ahead, order, s + n, std::min(s + n + B, e));
-            const std::span<TraversalCounters> c = counters.empty() ? std::span<TraversalCounters>{} : std::span(work, n);
-            batch(std::span<const Ray<T>>(block, n), std::span<Result>(out, n), c, inner);
-            for (std::size_t k = 0; k < n; ++k) {
-                results[order[s + k]] = out[k];
-                if (!counters.empty()) counters[order[s + k]] = work[k];
-            }
-        }
-    }, options.threads);
+    });
     return true;
 }
 

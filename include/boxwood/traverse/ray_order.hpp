@@ -131,6 +131,37 @@ void prefetch_rays(RayAt& ray_at, const std::uint32_t* order, std::size_t b, std
         for (std::size_t k = b; k < e; ++k) ray_at.prefetch(order[k]);
 }
 
+// The rays of a span, as a reader with prefetch.
+template <class T>
+struct SpanRays {
+    const Ray<T>* rays;
+    [[nodiscard]] const Ray<T>& operator()(std::size_t i) const { return rays[i]; }
+    void prefetch(std::size_t i) const {
+        const char* p = reinterpret_cast<const char*>(rays + i);
+        __builtin_prefetch(p);
+        __builtin_prefetch(p + sizeof(Ray<T>) - 1);
+    }
+};
+
+// block(indices, rays, n) for each block of the batch in sorted order (`order`, from sort_rays), spread over
+// the pool: rays[k] is ray indices[k] of the batch, k < n <= ray_order_block, read in a loop of their own with
+// the next block's asked for ahead.
+template <class T, class RayAt, class Block>
+void for_sorted_blocks(std::size_t count, RayAt& ray_at, const std::uint32_t* order, ThreadPool* pool,
+                       std::size_t threads, std::size_t chunk, Block&& block) {
+    parallel_for(pool, 0, count, std::max(chunk, ray_order_block), [&](std::size_t b, std::size_t e) {
+        constexpr std::size_t B = ray_order_block;
+        Ray<T> rays[B];
+        prefetch_rays(ray_at, order, b, std::min(b + B, e));
+        for (std::size_t s = b; s < e; s += B) {
+            const std::size_t n = std::min(B, e - s);
+            for (std::size_t k = 0; k < n; ++k) rays[k] = ray_at(order[s + k]);
+            prefetch_rays(ray_at, order, s + n, std::min(s + n + B, e));
+            block(order + s, static_cast<const Ray<T>*>(rays), n);
+        }
+    }, threads);
+}
+
 
 // Trees smaller than this (nodes and leaf triangles, in bytes) are traced in input order under
 // RayOrder::automatic: they stay in cache whatever the order, and the sort only costs (on the protocol's
