@@ -32,7 +32,7 @@ TSAN_REGEX+="|VertexRefit\\.EqualsRefitFromTriangles|VertexRefit\\.MapFromThread
 TSAN_REGEX+="|UpdatePolicy\\.PartialRebuildBytesDoNotDependOnThreads|Refit\\.CompressedNodesAreQuantizedAgainFromTheMovedBoxes"
 TSAN_REGEX+="|WideTraverse\\.BatchesAndConcurrentQueries|BatchesAndThreadsAgree|ThreadCountDoesNotChangeBytes"
 TSAN_REGEX+="|PacketTest\\.BatchesGiveTheSameResultsWithPacketsOnAndOff|PacketTest\\.BatchesTakeTheHybridWalkAndAgree"
-TSAN_REGEX+="|RayOrder\\.SortIsTheStablePermutationByKeyOnAnyThreads|RayOrder\\.SortedBatchesAnswerEveryRayAsTheInputOrderDoes"
+TSAN_REGEX+="|RayOrder\\.Sort"
 TSAN_OPTIONS=halt_on_error=1 ctest --test-dir build/tsan --output-on-failure -j "$JOBS" --no-tests=error -R "$TSAN_REGEX"
 
 echo "== Python tests (at ${SECONDS}s)"

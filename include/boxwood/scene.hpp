@@ -134,6 +134,14 @@ public:
         // by its own box): the binary walk's scalar box tests were most of a scene ray's time outside its BLAS.
         if constexpr (std::is_same_v<T, float>)
             wide_tlas_ = tlas_.empty() ? WideBvh<8>{} : WideCollapse<8>::collapse(tlas_, {.max_leaf_size = 4});
+        // What a ray may read (the TLAS and each distinct mesh once), for the batches' choice of order.
+        tree_bytes_ = tlas_.nodes.size() * sizeof(BinaryNode<T>) + wide_tlas_.nodes.size() * sizeof(WideNode<8>);
+        std::vector<const Mesh*> meshes;
+        for (const std::uint32_t id : ids) meshes.push_back(instances_[id].mesh.get());
+        std::sort(meshes.begin(), meshes.end());
+        meshes.erase(std::unique(meshes.begin(), meshes.end()), meshes.end());
+        for (const Mesh* m : meshes)
+            tree_bytes_ += m->wide.empty() ? detail::tree_bytes(m->bvh, std::span<const Triangle<T>>(m->triangles)) : m->wide.bytes();
         dirty_ = false;
         committed_ = true;
     }
@@ -237,11 +245,18 @@ public:
                 instance_out, prim_out);
     }
 
-    // Batched forms, spread over the pool.
+    // Batched forms, spread over the pool. Rays batches follow options.order (traverse/ray_order.hpp) as a mesh's
+    // do, the tree's size being the TLAS and its distinct meshes.
     void intersect_batch(std::span<const Ray<T>> rays, std::span<SceneHit<T>> hits, ThreadPool* pool,
                          const BatchOptions& options = {}, std::uint32_t mask = all_masks,
                          std::span<TraversalCounters> counters = {}) const {
         check_batch(rays.size(), hits.size(), counters.size(), "intersect_batch");
+        if (committed_ && !tlas_.empty() &&
+            detail::batch_in_ray_order<T>(rays, hits, counters, tlas_.nodes[0].bounds(), tree_bytes_, pool, options,
+                                          [&](auto r, auto h, auto c, const BatchOptions& o) {
+                                              intersect_batch(r, h, pool, o, mask, c);
+                                          }))
+            return;
         parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
             for (std::size_t i = b; i < e; ++i) {
                 if (!counters.empty()) counters[i] = {};
@@ -252,6 +267,12 @@ public:
     void occluded_batch(std::span<const Ray<T>> rays, std::span<bool> result, ThreadPool* pool,
                         const BatchOptions& options = {}, std::uint32_t mask = all_masks) const {
         check_batch(rays.size(), result.size(), 0, "occluded_batch");
+        if (committed_ && !tlas_.empty() &&
+            detail::batch_in_ray_order<T>(rays, result, std::span<TraversalCounters>{}, tlas_.nodes[0].bounds(), tree_bytes_,
+                                          pool, options, [&](auto r, auto o_, auto, const BatchOptions& o) {
+                                              occluded_batch(r, o_, pool, o, mask);
+                                          }))
+            return;
         parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
             for (std::size_t i = b; i < e; ++i) result[i] = occluded(rays[i], mask);
         }, options.threads);
@@ -415,6 +436,7 @@ private:
     BinaryBvh<T> tlas_;
     std::vector<Aabb<T>> world_boxes_;  // per instance id, as of the last commit (empty boxes for the dead)
     WideBvh<8> wide_tlas_;              // float scenes: tlas_ collapsed to 8-wide nodes (empty for double)
+    std::size_t tree_bytes_ = 0;        // the TLAS and each distinct mesh's traversal bytes (ray_order.hpp)
     bool dirty_ = false, committed_ = false;
 };
 

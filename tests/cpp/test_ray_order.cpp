@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "boxwood/mesh_bvh.hpp"
+#include "boxwood/scene.hpp"
 #include "boxwood/traverse/ray_order.hpp"
 #include "boxwood/extern_templates.hpp"
 #include "oracle.hpp"
@@ -150,7 +151,7 @@ void expect_sorted_equals_input(const MeshBvh<T>& mesh, std::span<const Triangle
 }
 
 TEST(RayOrder, SortedBatchesAnswerEveryRayAsTheInputOrderDoes) {
-    const auto tris = make_soup(sanitized_scale(4000), 7);
+    const auto tris = make_soup(8000, 7);  // dense enough that a few percent of the rays hit
     ThreadPool pool(2);
     const MeshBvh<float> mesh = build_mesh_bvh<float>(tris, {}, &pool);
     ASSERT_FALSE(mesh.wide.empty());
@@ -170,6 +171,43 @@ TEST(RayOrder, SortedBatchesAnswerEveryRayAsTheInputOrderDoes) {
     intersect_batch(mesh.wide, std::span<const Ray<float>>(rays), std::span<Hit<float>>(a), &pool, input);
     intersect_batch(mesh.wide, std::span<const Ray<float>>(rays), std::span<Hit<float>>(b), &pool, sorted);
     for (std::size_t i = 0; i < rays.size(); ++i) ASSERT_EQ(a[i].t, b[i].t) << i;
+}
+
+TEST(RayOrder, SortedSceneBatchesAnswerEveryRayAsTheInputOrderDoes) {
+    ThreadPool pool(2);
+    auto a = std::make_shared<const MeshBvh<float>>(build_mesh_bvh<float>(make_soup(1500, 21, 20.0f), {}, &pool));
+    auto b = std::make_shared<const MeshBvh<float>>(build_mesh_bvh<float>(make_soup(800, 22, 10.0f), {}, &pool));
+    Scene<float> scene;
+    for (int i = 0; i < 12; ++i)
+        scene.add(i % 3 ? a : b, Transform<float>::rigid(normalize(Vec3<float>{1, 2, float(i)}), 0.3f * float(i),
+                                                         {float(i % 4) * 25.0f, float(i / 4) * 25.0f, 10.0f}),
+                  i % 5 == 4 ? 2u : 1u);
+    scene.commit({}, &pool);
+    const auto rays = scattered_rays(sanitized_scale(12000), 23, 100.0f);
+    BatchOptions input, sorted;
+    input.order = RayOrder::input;
+    sorted.order = RayOrder::sorted;
+    for (const std::uint32_t mask : {Scene<float>::all_masks, 1u}) {
+        std::vector<SceneHit<float>> h_in(rays.size()), h_sorted(rays.size());
+        std::vector<TraversalCounters> c_in(rays.size()), c_sorted(rays.size());
+        std::vector<char> o_in(rays.size()), o_sorted(rays.size());
+        scene.intersect_batch(rays, h_in, &pool, input, mask, c_in);
+        scene.intersect_batch(rays, h_sorted, &pool, sorted, mask, c_sorted);
+        scene.occluded_batch(rays, std::span<bool>(reinterpret_cast<bool*>(o_in.data()), rays.size()), &pool, input, mask);
+        scene.occluded_batch(rays, std::span<bool>(reinterpret_cast<bool*>(o_sorted.data()), rays.size()), &pool, sorted, mask);
+        std::size_t found = 0;
+        for (std::size_t i = 0; i < rays.size(); ++i) {
+            ASSERT_EQ(h_in[i].t, h_sorted[i].t) << i;
+            ASSERT_EQ(h_in[i].instance, h_sorted[i].instance) << i;
+            ASSERT_EQ(h_in[i].prim, h_sorted[i].prim) << i;
+            ASSERT_EQ(c_in[i].nodes_visited, c_sorted[i].nodes_visited) << i;
+            ASSERT_EQ(o_in[i], o_sorted[i]) << i;
+            const SceneHit<float> one = scene.intersect(rays[i], mask);
+            ASSERT_EQ(one.t, h_sorted[i].t) << i;
+            found += one.found();
+        }
+        EXPECT_GT(found, rays.size() / 100) << mask;
+    }
 }
 
 TEST(RayOrder, ASortedBatchNamesTheFirstBadRayByItsIndexAndWritesTheOthers) {
