@@ -556,3 +556,69 @@ TEST(TriangleBounds, EqualsExtendBitForBitWithSignedZeros) {
     const Aabb<float> empty = TriangleBounds{}.box(), identity;
     EXPECT_EQ(std::memcmp(&empty, &identity, sizeof(empty)), 0);
 }
+
+#if BOXWOOD_X86
+namespace boxwood::test {
+namespace {
+// Both kernels on blocks[0..1]: the pair test's mask and lanes, and the block test's on each block (mask bits
+// 4-7 and lanes 4-7 for the second). Lanes outside a mask are left zero. Compiled for AVX-512 on its own, so
+// that the test builds on any CPU (and runs only where the CPU has it).
+BOXWOOD_TARGET_AVX512 void run_pair_and_blocks(const detail::BlockRay& br, const TriangleBlock* blocks, float tmax,
+                                               unsigned& m, float* pt, float* pu, float* pv, unsigned& ms, float* st,
+                                               float* su, float* sv) {
+    __m256 t8 = _mm256_setzero_ps(), u8 = t8, v8 = t8;
+    m = intersect_block_pair_avx512(br, blocks[0], blocks[1], 0.0f, tmax, t8, u8, v8);
+    _mm256_storeu_ps(pt, t8), _mm256_storeu_ps(pu, u8), _mm256_storeu_ps(pv, v8);
+    ms = 0;
+    for (int k = 0; k < 2; ++k) {
+        __m128 t4 = _mm_setzero_ps(), u4 = t4, v4 = t4;
+        ms |= intersect_block_avx2(br, blocks[k], 0.0f, tmax, t4, u4, v4) << (4 * k);
+        _mm_storeu_ps(st + 4 * k, t4), _mm_storeu_ps(su + 4 * k, u4), _mm_storeu_ps(sv + 4 * k, v4);
+    }
+}
+
+// The AVX-512 pair test (two blocks of a leaf at once, the wide kernels' leaf loop) against the four-lane block
+// test run on each block, bit for bit: masks, t, u, v, on rays from outside, rays that start on the triangles
+// (where cancellation makes every rounding show) and padding lanes.
+TEST(TriangleBlockPair, EqualsEachBlockAlone) {
+    if (!cpu_supports(Isa::avx512)) GTEST_SKIP() << "this CPU has no AVX-512: the pair test is never used here";
+    std::mt19937 rng(31);
+    std::uniform_real_distribution<float> u(-1, 1);
+    auto point = [&] { return Vec3<float>{u(rng), u(rng), u(rng)}; };
+    std::size_t hits = 0;
+    for (int trial = 0; trial < 4000; ++trial) {
+        Triangle<float> tris[8];
+        std::uint32_t ids[8];
+        const std::size_t n = 5 + std::size_t(trial % 4);  // 5-8 triangles: the second block padded
+        for (std::size_t k = 0; k < n; ++k) {
+            tris[k] = {point(), point(), point()};
+            if (trial % 7 == 0 && k > 0) tris[k].p0 = tris[0].p1;  // shared vertices
+            ids[k] = std::uint32_t(k);
+        }
+        TriangleBlock blocks[2];
+        pack_triangle_blocks(std::span<const Triangle<float>>(tris, n), std::span<const std::uint32_t>(ids, n), blocks);
+        Ray<float> ray{point() * 3.0f, 0, point(), std::numeric_limits<float>::infinity()};
+        if (trial % 3 == 0) {  // from a point on one of the triangles
+            const Triangle<float>& t = tris[std::size_t(trial) % n];
+            const float a = std::fabs(u(rng)) * 0.5f, b = std::fabs(u(rng)) * 0.5f;
+            ray.org = t.p0 + (t.p1 - t.p0) * a + (t.p2 - t.p0) * b;
+        }
+        if (ray.dir.x == 0 && ray.dir.y == 0 && ray.dir.z == 0) continue;
+        const float tmax = trial % 5 == 0 ? 0.5f : std::numeric_limits<float>::infinity();
+        alignas(32) float pt[8], pu[8], pv[8], st[8], su[8], sv[8];
+        unsigned m = 0, ms = 0;
+        run_pair_and_blocks(detail::BlockRay(ray), blocks, tmax, m, pt, pu, pv, ms, st, su, sv);
+        ASSERT_EQ(m, ms) << "trial " << trial;
+        for (unsigned l = 0; l < 8; ++l) {
+            if (!(m >> l & 1u)) continue;
+            ++hits;
+            ASSERT_EQ(std::memcmp(&pt[l], &st[l], 4), 0) << "trial " << trial << " lane " << l;
+            ASSERT_EQ(std::memcmp(&pu[l], &su[l], 4), 0) << "trial " << trial << " lane " << l;
+            ASSERT_EQ(std::memcmp(&pv[l], &sv[l], 4), 0) << "trial " << trial << " lane " << l;
+        }
+    }
+    EXPECT_GT(hits, 1000u);
+}
+}  // namespace
+}  // namespace boxwood::test
+#endif

@@ -88,6 +88,22 @@ struct BlockHits {
     }
 };
 
+// The hits of two consecutive blocks of a leaf tested at once: lanes 0-3 the first block's, 4-7 the second's.
+// nearest() takes the lowest lane among equal t, so ties go to the earlier triangle, as testing the two blocks
+// one after the other does (the second's hits must then be strictly nearer than the first's).
+struct BlockPairHits {
+    unsigned mask = 0;
+    float t[2 * TriangleBlock::lanes], u[2 * TriangleBlock::lanes], v[2 * TriangleBlock::lanes];
+    [[nodiscard]] unsigned nearest() const {
+        unsigned best = unsigned(__builtin_ctz(mask));
+        for (unsigned m = mask & (mask - 1); m; m &= m - 1) {
+            const unsigned l = unsigned(__builtin_ctz(m));
+            if (t[l] < t[best]) best = l;
+        }
+        return best;
+    }
+};
+
 // Reference kernel: the scalar test lane by lane.
 [[nodiscard]] inline BlockHits intersect_block_scalar(const WatertightRay<float>& r, const TriangleBlock& block,
                                                       float tmin, float tmax) {
@@ -196,6 +212,67 @@ struct BlockRay {
     t_out = t;
     u_out = _mm256_cvtpd_ps(_mm256_mul_pd(V, inv_det));
     v_out = _mm256_cvtpd_ps(_mm256_mul_pd(W, inv_det));
+    return mask;
+}
+
+// Two blocks at once, eight lanes (a's in 0-3, b's in 4-7): intersect_block_avx2's operations lane for lane on
+// twice the width (float shear in ymm, edge functions and t in zmm doubles), so each lane's mask bit, t, u and
+// v are that test's bits. (The conversions are the zero-masked forms with every lane kept: GCC 12's unmasked
+// ones start from an undefined register and warn under -Wall.)
+[[gnu::always_inline]] BOXWOOD_TARGET_AVX512 inline unsigned intersect_block_pair_avx512(
+    const detail::BlockRay& r, const TriangleBlock& a, const TriangleBlock& b, float tmin, float tmax, __m256& t_out,
+    __m256& u_out, __m256& v_out) {
+    const __m256 ox = _mm256_set1_ps(r.ox), oy = _mm256_set1_ps(r.oy), oz = _mm256_set1_ps(r.oz);
+    const __m256 sx = _mm256_set1_ps(r.sx), sy = _mm256_set1_ps(r.sy);
+    auto both = [&](int k, int axis) BOXWOOD_TARGET_AVX512 {
+        return _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_load_ps(a.p[k][axis])), _mm_load_ps(b.p[k][axis]), 1);
+    };
+    auto shear8 = [&](__m256 x, __m256 s, __m256 z) BOXWOOD_TARGET_AVX512 {
+#ifdef __FMA__
+        return _mm256_fnmadd_ps(s, z, x);
+#else
+        __m256 p = _mm256_mul_ps(s, z);
+        asm("" : "+x"(p));
+        return _mm256_sub_ps(x, p);
+#endif
+    };
+    __m512d X[3], Y[3], Z[3];
+    for (int k = 0; k < 3; ++k) {
+        const __m256 dx = _mm256_sub_ps(both(k, r.kx), ox);
+        const __m256 dy = _mm256_sub_ps(both(k, r.ky), oy);
+        const __m256 dz = _mm256_sub_ps(both(k, r.kz), oz);
+        X[k] = _mm512_maskz_cvtps_pd(0xFF, shear8(dx, sx, dz));
+        Y[k] = _mm512_maskz_cvtps_pd(0xFF, shear8(dy, sy, dz));
+        Z[k] = _mm512_maskz_cvtps_pd(0xFF, dz);
+    }
+    const __m512d U = _mm512_sub_pd(_mm512_mul_pd(X[2], Y[1]), _mm512_mul_pd(Y[2], X[1]));
+    const __m512d V = _mm512_sub_pd(_mm512_mul_pd(X[0], Y[2]), _mm512_mul_pd(Y[0], X[2]));
+    const __m512d W = _mm512_sub_pd(_mm512_mul_pd(X[1], Y[0]), _mm512_mul_pd(Y[1], X[0]));
+    const __m512d zero = _mm512_setzero_pd();
+    const unsigned any_neg = unsigned(_mm512_cmp_pd_mask(U, zero, _CMP_LT_OQ) | _mm512_cmp_pd_mask(V, zero, _CMP_LT_OQ) |
+                                      _mm512_cmp_pd_mask(W, zero, _CMP_LT_OQ));
+    const unsigned any_pos = unsigned(_mm512_cmp_pd_mask(U, zero, _CMP_GT_OQ) | _mm512_cmp_pd_mask(V, zero, _CMP_GT_OQ) |
+                                      _mm512_cmp_pd_mask(W, zero, _CMP_GT_OQ));
+    const __m512d det = _mm512_add_pd(_mm512_add_pd(U, V), W);
+    const unsigned inside = (any_neg & any_pos) ^ 0xFFu;
+    const unsigned nonzero = unsigned(_mm512_cmp_pd_mask(det, zero, _CMP_NEQ_UQ));
+    unsigned mask = inside & nonzero;
+    if (!mask) return 0;
+    const __m512d szd = _mm512_set1_pd(double(r.sz));
+    const __m512d az = _mm512_mul_pd(szd, Z[0]), bz = _mm512_mul_pd(szd, Z[1]), cz = _mm512_mul_pd(szd, Z[2]);
+    const __m512d inv_det = _mm512_div_pd(_mm512_set1_pd(1.0), det);
+#ifdef __FMA__
+    const __m512d num = _mm512_fmadd_pd(W, cz, _mm512_fmadd_pd(U, az, _mm512_mul_pd(V, bz)));
+#else
+    __m512d p = _mm512_mul_pd(U, az), q = _mm512_mul_pd(V, bz), rr = _mm512_mul_pd(W, cz);
+    asm("" : "+v"(p), "+v"(q), "+v"(rr));
+    const __m512d num = _mm512_add_pd(_mm512_add_pd(p, q), rr);
+#endif
+    const __m256 t = _mm512_maskz_cvtpd_ps(0xFF, _mm512_mul_pd(num, inv_det));
+    mask &= unsigned(_mm256_cmp_ps_mask(t, _mm256_set1_ps(tmin), _CMP_GT_OQ) & _mm256_cmp_ps_mask(t, _mm256_set1_ps(tmax), _CMP_LT_OQ));
+    t_out = t;
+    u_out = _mm512_maskz_cvtpd_ps(0xFF, _mm512_mul_pd(V, inv_det));
+    v_out = _mm512_maskz_cvtpd_ps(0xFF, _mm512_mul_pd(W, inv_det));
     return mask;
 }
 #endif

@@ -197,6 +197,19 @@ template <std::size_t N>
 struct Lanes;
 template <>
 struct Lanes<8> : wide_avx2::Lanes<8> {
+    // A leaf's blocks two at a time (intersect_block_pair_avx512): the kernels test pairs of blocks with this
+    // and an odd block left over with leaf_test.
+    [[gnu::always_inline]] BOXWOOD_TARGET_AVX512 static void leaf_pair(const BlockRay& br, const TriangleBlock& a,
+                                                                      const TriangleBlock& b, float tmin, float tmax,
+                                                                      BlockPairHits& h) {
+        __m256 t, u, v;
+        h.mask = intersect_block_pair_avx512(br, a, b, tmin, tmax, t, u, v);
+        if (h.mask) {
+            _mm256_storeu_ps(h.t, t);
+            _mm256_storeu_ps(h.u, u);
+            _mm256_storeu_ps(h.v, v);
+        }
+    }
     BOXWOOD_TARGET_AVX512 static unsigned le(vf a, vf b) { return unsigned(_mm256_cmp_ps_mask(a, b, _CMP_LE_OQ)); }
     BOXWOOD_TARGET_AVX512 static vf select_negative(vf x, vf if_neg, vf if_not) {
         return _mm256_mask_blend_ps(_mm256_cmp_ps_mask(x, _mm256_setzero_ps(), _CMP_LT_OQ), if_not, if_neg);

@@ -164,6 +164,27 @@ BOXWOOD_WIDE_TARGET bool wide_kernel_from(const Node* nodes, const TriangleBlock
             if (counters) ++counters->nodes_visited;
             const std::uint32_t first = wide::leaf_first(word), end = first + wide::leaf_count(word);
             for (std::uint32_t b = first; b < end; ++b) {
+                if constexpr (requires(BlockPairHits& p) { L::leaf_pair(lr, blocks[b], blocks[b], tmin, tmax, p); }) {
+                    if (b + 1 < end) {  // two blocks in one pass: the same hits as one after the other
+                        if (counters) counters->prims_tested += blocks[b].count() + blocks[b + 1].count();
+                        BlockPairHits h;
+                        L::leaf_pair(lr, blocks[b], blocks[b + 1], tmin, tmax, h);
+                        if (h.mask) {
+                            if constexpr (AnyHit) {
+                                return true;
+                            } else {
+                                const unsigned l = h.nearest();
+                                tmax = h.t[l];
+                                hit.t = h.t[l];
+                                hit.u = h.u[l];
+                                hit.v = h.v[l];
+                                hit.prim = blocks[b + (l >> 2)].prim[l & 3u];
+                            }
+                        }
+                        ++b;
+                        continue;
+                    }
+                }
                 if (counters) counters->prims_tested += blocks[b].count();
                 BlockHits h;
                 leaf_test(lr, blocks[b], tmin, tmax, h);
