@@ -71,21 +71,26 @@ inline void pack_triangle_blocks(std::span<const Triangle<float>> tris, std::spa
         }
 }
 
+namespace detail {
+// The lane of `mask` (not 0) with the least t, the lowest lane among equal t (so ties go to the earlier
+// triangle, as in the scalar leaf loop).
+[[nodiscard]] inline unsigned nearest_lane(unsigned mask, const float* t) {
+    unsigned best = unsigned(__builtin_ctz(mask));
+    for (unsigned m = mask & (mask - 1); m; m &= m - 1) {
+        const unsigned l = unsigned(__builtin_ctz(m));
+        if (t[l] < t[best]) best = l;
+    }
+    return best;
+}
+}  // namespace detail
+
 // The lanes of a block that the ray hits within (tmin, tmax): bit l of the result for lane l, with t, u, v.
 struct BlockHits {
     unsigned mask = 0;
     float t[TriangleBlock::lanes], u[TriangleBlock::lanes], v[TriangleBlock::lanes];
 
-    // The nearest hit lane, the lowest lane among equal t (so ties go to the earlier triangle, as in the
-    // scalar leaf loop). Requires mask != 0.
-    [[nodiscard]] unsigned nearest() const {
-        unsigned best = unsigned(__builtin_ctz(mask));
-        for (unsigned m = mask & (mask - 1); m; m &= m - 1) {
-            const unsigned l = unsigned(__builtin_ctz(m));
-            if (t[l] < t[best]) best = l;
-        }
-        return best;
-    }
+    // The nearest hit lane (detail::nearest_lane). Requires mask != 0.
+    [[nodiscard]] unsigned nearest() const { return detail::nearest_lane(mask, t); }
 };
 
 // The hits of two consecutive blocks of a leaf tested at once: lanes 0-3 the first block's, 4-7 the second's.
@@ -94,14 +99,7 @@ struct BlockHits {
 struct BlockPairHits {
     unsigned mask = 0;
     float t[2 * TriangleBlock::lanes], u[2 * TriangleBlock::lanes], v[2 * TriangleBlock::lanes];
-    [[nodiscard]] unsigned nearest() const {
-        unsigned best = unsigned(__builtin_ctz(mask));
-        for (unsigned m = mask & (mask - 1); m; m &= m - 1) {
-            const unsigned l = unsigned(__builtin_ctz(m));
-            if (t[l] < t[best]) best = l;
-        }
-        return best;
-    }
+    [[nodiscard]] unsigned nearest() const { return detail::nearest_lane(mask, t); }
 };
 
 // Reference kernel: the scalar test lane by lane.
