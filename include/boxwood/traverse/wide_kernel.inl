@@ -81,6 +81,19 @@ BOXWOOD_WIDE_TARGET inline void prefetch_child(const Node* nodes, const Triangle
     for (std::size_t o = 0; o < bytes; o += 64) __builtin_prefetch(p + o);
 }
 
+// The nearest of a leaf test's hits (BlockHits over `blocks[0]`, or BlockPairHits over blocks[0..1]) becomes the
+// closest hit, and its t the ray's new tmax.
+template <class Hits>
+[[gnu::always_inline]] BOXWOOD_WIDE_TARGET inline void take_nearest(const Hits& h, const TriangleBlock* blocks, float& tmax,
+                                                                   Hit<float>& hit) {
+    const unsigned l = h.nearest();
+    tmax = h.t[l];
+    hit.t = h.t[l];
+    hit.u = h.u[l];
+    hit.v = h.v[l];
+    hit.prim = blocks[l >> 2].prim[l & 3u];
+}
+
 // A traversal stack entry: a child word and the distance at which the ray enters its box.
 struct StackEntry {
     std::uint32_t word;
@@ -170,16 +183,8 @@ BOXWOOD_WIDE_TARGET bool wide_kernel_from(const Node* nodes, const TriangleBlock
                         BlockPairHits h;
                         L::leaf_pair(lr, blocks[b], blocks[b + 1], tmin, tmax, h);
                         if (h.mask) {
-                            if constexpr (AnyHit) {
-                                return true;
-                            } else {
-                                const unsigned l = h.nearest();
-                                tmax = h.t[l];
-                                hit.t = h.t[l];
-                                hit.u = h.u[l];
-                                hit.v = h.v[l];
-                                hit.prim = blocks[b + (l >> 2)].prim[l & 3u];
-                            }
+                            if constexpr (AnyHit) return true;
+                            else take_nearest(h, blocks + b, tmax, hit);
                         }
                         ++b;
                         continue;
@@ -189,16 +194,8 @@ BOXWOOD_WIDE_TARGET bool wide_kernel_from(const Node* nodes, const TriangleBlock
                 BlockHits h;
                 leaf_test(lr, blocks[b], tmin, tmax, h);
                 if (!h.mask) continue;
-                if constexpr (AnyHit) {
-                    return true;
-                } else {
-                    const unsigned l = h.nearest();
-                    tmax = h.t[l];
-                    hit.t = h.t[l];
-                    hit.u = h.u[l];
-                    hit.v = h.v[l];
-                    hit.prim = blocks[b].prim[l];
-                }
+                if constexpr (AnyHit) return true;
+                else take_nearest(h, blocks + b, tmax, hit);
             }
         }
         // Pop the next child that can still hold something nearer than the current tmax.
