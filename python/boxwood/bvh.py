@@ -166,12 +166,12 @@ def _placement(transform) -> tuple[float, ...] | None:
         return None
     m = np.asarray(_as_array(transform, "transform"), dtype=np.float64)
     if m.shape == (4, 4):
-        if not np.array_equal(m[3], [0.0, 0.0, 0.0, 1.0]):
+        if m[3].tolist() != [0.0, 0.0, 0.0, 1.0]:
             raise ValueError("transform: a (4, 4) matrix must be affine (last row 0, 0, 0, 1)")
         m = m[:3]
     if m.shape != (3, 4):
         raise ValueError(f"transform must have shape (3, 4) or (4, 4), got {m.shape}")
-    return tuple(float(x) for x in m.ravel())
+    return tuple(m.ravel().tolist())  # a microsecond less than converting value by value: collide's own time when apart
 
 
 def _threads(threads) -> int | None:

@@ -123,7 +123,7 @@ public:
     [[nodiscard]] MeshDistance<T> run(const MeshDistanceConfig& config, ThreadPool* pool) {
         if (a_.bvh.empty() || b_.bvh.empty()) return {};
         Task first(a_, b_);
-        descend(first);
+        descend(first, pool != nullptr);
         std::vector<Entry> frontier{entry(0, 0, nullptr)};
         const std::size_t target = pool ? pool->size() * config.task_pairs_per_thread : 0;
         while (frontier.size() < target) {
@@ -419,7 +419,15 @@ private:
     // view frame of the best pair so far, and the frame then turns to the pair it finds. The search's
     // pruning depends on how close that frame is to the final pair's direction (on two bunnies 0.8 diagonal
     // apart: 1246 node pairs popped from the first descent's frame, 429 from the final pair's).
-    void descend(Task& task) {
+    // Skipped on one thread when the root boxes overlap: the meshes may touch, and the search's
+    // smaller-pairs-first order reaches an intersecting leaf pair with no bound to start from, while the
+    // descents' leaf pairs set a view frame that every later pair pays for. On a 0.5 rad rotated copy
+    // shifted by 0 / 0.05 of the diagonal: armadillo 25.8 -> 16.0 / 23.2 -> 16.9 us, bunny 25.0 -> 14.9 /
+    // 26.7 -> 19.5 us; b scaled by 0.5 or 0.3 inside a: 1.3-2.6x faster where they touch, the same where
+    // they do not, but for one near miss (bunny, scale 0.5, shift 0.5: 426 -> 615 us). Not with a pool: its
+    // tasks would start from no bound at all (bunny, shift 0.5, 2 threads: 0.034 -> 0.76 ms).
+    void descend(Task& task, bool pooled) {
+        if (!pooled && entry(0, 0, nullptr).bound == T(0)) return;
         for (int round = 0; round < max_descents; ++round) {
             const T before = best_d2_.load(std::memory_order_relaxed);
             if (before == T(0)) return;
