@@ -79,11 +79,19 @@ public:
     }
 
 private:
+    // The clustering's per-cluster arrays (boxes, ids, stats, nearest neighbours: 21 arrays, rewritten every
+    // round) are on ordinary pages, not huge ones. The dragon (871k triangles), `bench/builder_loop.cpp`, 10
+    // builds in a row, two sittings, AMD EPYC Zen 5 VM: huge pages gave 1-thread medians of 317-327 ms
+    // (minima 193-197: the builds that found their pages mapped still), ordinary ones 187-211 ms (minima
+    // 183-198); 2 threads 108-138 against 115-127. The tree's node records and the Morton arrays keep huge
+    // pages (ordinary pages for those too: 1 thread 241-254 ms, 2 threads 153-154).
+    static constexpr bool cluster_huge_pages = false;
+
     // Cluster boxes, one array per coordinate, so that the distance loop over neighbours vectorises.
     struct Boxes {
         ScratchArray<T> c[6];  // lo x, y, z, hi x, y, z
         explicit Boxes(std::size_t n) {
-            for (auto& a : c) a = ScratchArray<T>(n);
+            for (auto& a : c) a = ScratchArray<T>(n, cluster_huge_pages);
         }
         void set(std::size_t i, const Aabb<T>& b) {
             c[0][i] = b.lo.x; c[1][i] = b.lo.y; c[2][i] = b.lo.z;
@@ -139,11 +147,11 @@ private:
         constexpr std::size_t grain = 4096;
         std::size_t count = n_;
         Boxes cur(n_), next(n_);
-        auto ids = ScratchArray<std::uint32_t>(n_);
-        auto next_ids = ScratchArray<std::uint32_t>(n_);
-        auto stats = ScratchArray<Stats>(n_);  // per cluster, in cluster order
-        auto next_stats = ScratchArray<Stats>(n_);
-        const auto nn = ScratchArray<std::uint32_t>(n_);
+        auto ids = ScratchArray<std::uint32_t>(n_, cluster_huge_pages);
+        auto next_ids = ScratchArray<std::uint32_t>(n_, cluster_huge_pages);
+        auto stats = ScratchArray<Stats>(n_, cluster_huge_pages);  // per cluster, in cluster order
+        auto next_stats = ScratchArray<Stats>(n_, cluster_huge_pages);
+        const auto nn = ScratchArray<std::uint32_t>(n_, cluster_huge_pages);
         parallel_for(pool_, 0, n_, grain, [&](std::size_t b, std::size_t e) {
             for (std::size_t i = b; i < e; ++i) {
                 const Aabb<T>& box = boxes_[morton_ids_[i]];
