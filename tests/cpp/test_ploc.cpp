@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <bit>
 #include <cstdint>
 #include <stdexcept>
 #include <thread>
@@ -128,6 +129,18 @@ TEST(Ploc, ClusteringAloneMakesACaterpillarOnExponentialSpacing) {
     // Below the limit the guard must not act: the tree is the caterpillar, depth n - 1.
     EXPECT_EQ(compute_metrics(build_checked(points_on_a_line<float>(60), with_radius(4))).max_depth, 59u);
     EXPECT_EQ(compute_metrics(build_checked(points_on_a_line<double>(65), PlocBuilder<double>::Config{})).max_depth, 64u);
+}
+
+TEST(Ploc, EqualBoxesPairOffIntoABalancedTree) {
+    // Every area ties: the tie rule pairs neighbours off, (0, 1), (2, 3)..., each round, so 2^k equal boxes
+    // give the complete tree of depth k; chaining each cluster to one neighbour would not.
+    for (const std::size_t n : {2u, 64u, 1024u}) {
+        const std::vector<Aabb<float>> boxes(n, Aabb<float>{{0, 0, 0}, {1, 1, 1}});
+        const BinaryBvh<float> bvh = build_checked(boxes, Config{});
+        const TreeMetrics m = compute_metrics(bvh);
+        EXPECT_EQ(m.max_depth, std::size_t(std::bit_width(n) - 1)) << n << " boxes";
+        EXPECT_EQ(bvh.nodes.size(), 2 * n - 1);
+    }
 }
 
 TEST(Ploc, DepthGuardKeepsDeepClusteringsWithinTheLimit) {

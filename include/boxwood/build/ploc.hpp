@@ -283,16 +283,19 @@ private:
                 li[w] ^= (li[w] ^ (left_of + w)) & to_left;
             }
         }
-        for (std::size_t i = b; i < e; ++i) {
-            const std::size_t w = i - base;
-            const std::size_t dl = i - left_id[w], dr = right_id[w] - i;
+        // Written with & and | on 32-bit values and the choice as a mask: with && and || (and ?:, which GCC
+        // made a branch) it mispredicted on every other cluster, and this loop took half of this function's
+        // time (the dragon, perf: the function 33% of a 1-thread build before, 22% after).
+        const std::uint32_t last_cluster = std::uint32_t(count - 1);
+        for (std::uint32_t i = std::uint32_t(b); i < std::uint32_t(e); ++i) {
+            const std::uint32_t w = i - std::uint32_t(base);
+            const std::uint32_t dl = i - left_id[w], dr = right_id[w] - i;  // (dl unused for cluster 0)
+            const T la = left_area[w], ra = right_area[w];
             // At one distance d, the pairs' lower ends are i - d and i: for odd d the even one, for even d
             // the lower (left).
-            const bool left_pair_first = dl < dr || (dl == dr && (dl % 2 == 0 || i % 2 == 1));
-            const bool take_left =
-                i > 0 && (i + 1 == count || left_area[w] < right_area[w] ||
-                          (!(right_area[w] < left_area[w]) && left_pair_first));
-            nn[i] = take_left ? left_id[w] : right_id[w];
+            const bool left_pair_first = (dl < dr) | ((dl == dr) & (((dl & 1u) == 0) | ((i & 1u) == 1)));
+            const bool take_left = (i > 0) & ((i == last_cluster) | (la < ra) | (!(ra < la) & left_pair_first));
+            nn[i] = right_id[w] ^ ((left_id[w] ^ right_id[w]) & -std::uint32_t(take_left));
         }
     }
 
