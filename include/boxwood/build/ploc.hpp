@@ -345,6 +345,13 @@ private:
         if (s.depth + 1 + std::bit_width(std::max(nl, nr) - 1) > max_tree_depth) return false;
         c[0] = {l, s.pair, s.pair + 2, s.first, s.depth + 1};
         c[1] = {r, s.pair + 1, s.pair + 1 + out_nodes(l), s.first + nl, s.depth + 1};
+        // The grandchildren's records, which the walk reads next: nodes made in different rounds lie far
+        // apart, and the walk's time was in these misses.
+        for (const std::uint32_t v : {l, r})
+            if (v >= n_) {
+                __builtin_prefetch(&nodes_[nodes_[v].child[0]]);
+                __builtin_prefetch(&nodes_[nodes_[v].child[1]]);
+            }
         return true;
     }
 
