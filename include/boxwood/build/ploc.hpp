@@ -8,6 +8,10 @@
 // other's nearest neighbours merge (the merged cluster takes the left one's place), and a prefix sum
 // compacts the array; until one cluster is left. Every step is a parallel pass over the clusters.
 //
+// Inputs of 65,536 primitives or more first run those rounds inside blocks of 4096 clusters in Morton order,
+// each in cache on its own, until each block is down to an eighth (see merge_blocks); the rounds over the
+// whole array start from there. The blocks are fixed by the input, not by the threads.
+//
 // Ties in distance go to the lower index, which orders all candidate pairs totally: the cheapest pair
 // overall is then mutual, so every iteration merges at least once, and the tree is the same on any number
 // of threads. The result is written in the tree contract's layout (siblings adjacent, depth first, as
@@ -114,6 +118,40 @@ private:
         double cost;             // SAH cost after collapsing below, unnormalised (as collapse_leaves)
         std::uint32_t size, out_nodes, height;  // height: levels below it (a primitive: 0)
     };
+    // A set of cluster arrays: boxes (one array per coordinate), clustering node ids, stats.
+    struct Clusters {
+        T* c[6];
+        std::uint32_t* id;
+        Stats* st;
+
+        void set(std::size_t i, const Aabb<T>& b) const {
+            c[0][i] = b.lo.x; c[1][i] = b.lo.y; c[2][i] = b.lo.z;
+            c[3][i] = b.hi.x; c[4][i] = b.hi.y; c[5][i] = b.hi.z;
+        }
+        [[nodiscard]] Aabb<T> get(std::size_t i) const {
+            return {{c[0][i], c[1][i], c[2][i]}, {c[3][i], c[4][i], c[5][i]}};
+        }
+        void copy(std::size_t to, const Clusters& from, std::size_t i) const {
+            for (int a = 0; a < 6; ++a) c[a][to] = from.c[a][i];
+            id[to] = from.id[i];
+            st[to] = from.st[i];
+        }
+    };
+    [[nodiscard]] static Clusters view(const Boxes& b, const ScratchArray<std::uint32_t>& id, const ScratchArray<Stats>& st) {
+        return {{b.c[0].get(), b.c[1].get(), b.c[2].get(), b.c[3].get(), b.c[4].get(), b.c[5].get()}, id.get(), st.get()};
+    }
+    // Clusters in vectors, for a block's phase in cache.
+    struct LocalClusters {
+        std::vector<T> c[6];
+        std::vector<std::uint32_t> id;
+        std::vector<Stats> st;
+        explicit LocalClusters(std::size_t n) : id(n), st(n) {
+            for (auto& a : c) a.resize(n);
+        }
+        [[nodiscard]] Clusters view() {
+            return {{c[0].data(), c[1].data(), c[2].data(), c[3].data(), c[4].data(), c[5].data()}, id.data(), st.data()};
+        }
+    };
     PlocBuilder(std::span<const Aabb<T>> boxes, const Config& config, const CollapseConfig& collapse, ThreadPool* pool)
         : boxes_(boxes), config_(config), pool_(pool), n_(boxes.size()), ct_(double(collapse.sah.traversal_cost)),
           ci_(double(collapse.sah.intersection_cost)), max_leaf_(std::uint32_t(collapse.max_leaf_size)) {}
@@ -122,8 +160,10 @@ private:
         BinaryBvh<T> bvh;
         if (n_ == 0) return bvh;
         resize_huge(bvh.prim_ids, n_);
-        // Nodes: ids [0, n) are the primitives in Morton order, [n, 2n - 1) the merges in the order made.
-        nodes_ = ScratchArray<Node>(2 * n_ - 1);
+        // Nodes: ids [0, n) are the primitives in Morton order, then the merges in the order made ([n, 2n - 1)
+        // without the blocks' phase; with it, each block's range, partly used, then the global rounds' at
+        // most n / 8 + blocks merges). Unused ids are never touched.
+        nodes_ = ScratchArray<Node>(blocks_first(n_) ? n_ + block_count(n_) * local_block + n_ / 8 : 2 * n_ - 1);
         morton_ids_ = ScratchArray<std::uint32_t>(n_);
         if (config_.bits == MortonBits::b30)
             sort<std::uint32_t>();
@@ -161,13 +201,19 @@ private:
                 stats[i] = {ci_ * double(box.half_area()), 1, 1, 0};
             }
         });
+        // Merged nodes get ids from n on: the blocks' phase gives block q the range from n + q (block - 1)
+        // (at most block - 1 merges each), the global rounds the ids after all those ranges.
+        std::uint32_t next_node = std::uint32_t(n_);
+        const std::size_t r = config_.search_radius;
+        if (blocks_first(n_)) {
+            count = merge_blocks(view(cur, ids, stats), view(next, next_ids, next_stats), nn.get());
+            next_node = std::uint32_t(n_ + block_count(n_) * (local_block - 1));
+        }
         // Per chunk: merges made (first) and clusters kept (second), then their exclusive prefix sums.
         std::vector<std::pair<std::uint32_t, std::uint32_t>> counts((n_ + grain - 1) / grain);
-        std::uint32_t made = 0;  // merges so far: the next merged node is n + made
-        const std::size_t r = config_.search_radius;
         while (count > 1) {
             parallel_for(pool_, 0, count, nearest_grain, [&](std::size_t b, std::size_t e) {
-                nearest(cur, count, b, e, r, nn.get());
+                nearest(view(cur, ids, stats), count, b, e, r, nn.get());
             });
             const std::size_t chunks = (count + grain - 1) / grain;
             parallel_for(pool_, 0, count, grain, [&](std::size_t b, std::size_t e) {
@@ -186,27 +232,11 @@ private:
                 merges += m;
                 kept += k;
             }
+            const Clusters from = view(cur, ids, stats), to = view(next, next_ids, next_stats);
             parallel_for(pool_, 0, count, grain, [&](std::size_t b, std::size_t e) {
-                auto [m, k] = counts[b / grain];
-                for (std::size_t i = b; i < e; ++i) {
-                    const std::size_t j = nn[i];
-                    const bool mutual = nn[j] == i;
-                    if (mutual && i > j) continue;  // merged into j
-                    if (!mutual) {
-                        next.set(k, cur.get(i));
-                        next_ids[k] = ids[i];
-                        next_stats[k++] = stats[i];
-                        continue;
-                    }
-                    const Aabb<T> box = merge(cur.get(i), cur.get(j));
-                    const std::uint32_t node = std::uint32_t(n_) + made + m++;
-                    next_stats[k] = merged(box, stats[i], stats[j]);
-                    nodes_[node] = {box, {ids[i], ids[j]}, next_stats[k].size, next_stats[k].out_nodes};
-                    next.set(k, box);
-                    next_ids[k++] = node;
-                }
+                merge_range(from, nn.get(), b, e, to, counts[b / grain].second, next_node + counts[b / grain].first);
             });
-            made += merges;
+            next_node += merges;
             count = kept;
             std::swap(cur, next);
             std::swap(ids, next_ids);
@@ -216,6 +246,74 @@ private:
         // A tree no higher than the limit never meets the depth guard: at depth d, a child's subtree is at
         // most max_tree_depth - d - 1 high, so it holds at most 2^that primitives.
         guarded_ = stats[0].height > max_tree_depth;
+    }
+
+    // Clusters [b, e) of `from` to `to` from slot k on: each cluster that is not its nearest neighbour's
+    // nearest is copied, each mutual pair becomes one cluster in the left one's place, with the clustering
+    // node `node` (then node + 1, ...). Returns the slot after the last written.
+    std::size_t merge_range(const Clusters& from, const std::uint32_t* nn, std::size_t b, std::size_t e,
+                            const Clusters& to, std::size_t k, std::uint32_t node) const {
+        for (std::size_t i = b; i < e; ++i) {
+            const std::size_t j = nn[i];
+            const bool mutual = nn[j] == i;
+            if (mutual && i > j) continue;  // merged into j
+            if (!mutual) {
+                to.copy(k++, from, i);
+                continue;
+            }
+            const Aabb<T> box = merge(from.get(i), from.get(j));
+            const Stats made = merged(box, from.st[i], from.st[j]);
+            nodes_[node] = {box, {from.id[i], from.id[j]}, made.size, made.out_nodes};
+            to.set(k, box);
+            to.st[k] = made;
+            to.id[k++] = node++;
+        }
+        return k;
+    }
+
+    // The blocks' phase (for inputs of at least min_blocks_input primitives): the clustering's first
+    // rounds run inside blocks of local_block clusters in Morton order, each on its own in cache, until it
+    // is down to an eighth; the global rounds then start from what the blocks leave. A cluster at a block's
+    // edge sees neighbours on one side only. It saves the rounds' passes over the whole arrays, which
+    // stream from memory (the merge pass was a quarter of a build).
+    static constexpr std::size_t local_block = 4096;
+    static constexpr std::size_t min_blocks_input = 16 * local_block;
+    [[nodiscard]] static bool blocks_first(std::size_t n) { return n >= min_blocks_input && n < (std::size_t{1} << 30); }
+    [[nodiscard]] static std::size_t block_count(std::size_t n) { return (n + local_block - 1) / local_block; }
+
+    // Runs the blocks' phase on all n clusters of `all` (`spare`: as large, written) and leaves the
+    // remaining clusters, in order, at the front of `all`; returns their count.
+    std::size_t merge_blocks(const Clusters& all, const Clusters& spare, std::uint32_t* nn) const {
+        const std::size_t blocks = block_count(n_), r = config_.search_radius;
+        std::vector<std::size_t> left(blocks + 1, 0);
+        parallel_for(pool_, 0, blocks, 1, [&](std::size_t qb, std::size_t qe) {
+            LocalClusters a(local_block), b(local_block);
+            for (std::size_t q = qb; q < qe; ++q) {
+                const std::size_t first = q * local_block, size = std::min(local_block, n_ - first);
+                Clusters cur = a.view(), next = b.view();
+                for (std::size_t i = 0; i < size; ++i) cur.copy(i, all, first + i);
+                std::uint32_t* const local_nn = nn + first;
+                std::uint32_t node = std::uint32_t(n_ + q * (local_block - 1));
+                std::size_t count = size;
+                const std::size_t stop = std::max<std::size_t>(size / 8, 1);
+                while (count > stop) {
+                    for (std::size_t s = 0; s < count; s += nearest_grain)
+                        nearest(cur, count, s, std::min(count, s + nearest_grain), r, local_nn);
+                    const std::size_t kept = merge_range(cur, local_nn, 0, count, next, 0, node);
+                    node += std::uint32_t(count - kept);
+                    count = kept;
+                    std::swap(cur, next);
+                }
+                for (std::size_t i = 0; i < count; ++i) spare.copy(first + i, cur, i);
+                left[q + 1] = count;
+            }
+        });
+        for (std::size_t q = 0; q < blocks; ++q) left[q + 1] += left[q];
+        parallel_for(pool_, 0, blocks, 1, [&](std::size_t qb, std::size_t qe) {
+            for (std::size_t q = qb; q < qe; ++q)
+                for (std::size_t i = 0; i < left[q + 1] - left[q]; ++i) all.copy(left[q] + i, spare, q * local_block + i);
+        });
+        return left[blocks];
     }
 
     // The cluster that merges a (left) and b into `box`, with the SAH leaf collapse's decision for it
@@ -242,10 +340,10 @@ private:
     // starts r clusters before b so that the first clusters see their left neighbours. Ties: a cluster's
     // right and left candidates both come nearest first and keep the first of equals; then left and right
     // are weighed as above.
-    static void nearest(const Boxes& boxes, std::size_t count, std::size_t b, std::size_t e, std::size_t r,
+    static void nearest(const Clusters& boxes, std::size_t count, std::size_t b, std::size_t e, std::size_t r,
                         std::uint32_t* nn) {
-        const T *lo_x = boxes.c[0].get(), *lo_y = boxes.c[1].get(), *lo_z = boxes.c[2].get();
-        const T *hi_x = boxes.c[3].get(), *hi_y = boxes.c[4].get(), *hi_z = boxes.c[5].get();
+        const T *lo_x = boxes.c[0], *lo_y = boxes.c[1], *lo_z = boxes.c[2];
+        const T *hi_x = boxes.c[3], *hi_y = boxes.c[4], *hi_z = boxes.c[5];
         const std::size_t base = b >= r ? b - r : 0, end = std::min(count, e + r), size = end - base;
         constexpr std::size_t window = nearest_grain + 2 * max_search_radius;
         // Index w of these arrays is cluster base + w.
