@@ -192,15 +192,6 @@ private:
         auto stats = ScratchArray<Stats>(n_, cluster_huge_pages);  // per cluster, in cluster order
         auto next_stats = ScratchArray<Stats>(n_, cluster_huge_pages);
         const auto nn = ScratchArray<std::uint32_t>(n_, cluster_huge_pages);
-        parallel_for(pool_, 0, n_, grain, [&](std::size_t b, std::size_t e) {
-            for (std::size_t i = b; i < e; ++i) {
-                const Aabb<T>& box = boxes_[morton_ids_[i]];
-                nodes_[i] = {box, {0, 0}, 1, 1};
-                cur.set(i, box);
-                ids[i] = static_cast<std::uint32_t>(i);
-                stats[i] = {ci_ * double(box.half_area()), 1, 1, 0};
-            }
-        });
         // Merged nodes get ids from n on: the blocks' phase gives block q the range from n + q (block - 1)
         // (at most block - 1 merges each), the global rounds the ids after all those ranges.
         std::uint32_t next_node = std::uint32_t(n_);
@@ -208,6 +199,11 @@ private:
         if (blocks_first(n_)) {
             count = merge_blocks(view(cur, ids, stats), view(next, next_ids, next_stats), nn.get());
             next_node = std::uint32_t(n_ + block_count(n_) * (local_block - 1));
+        } else {
+            const Clusters all = view(cur, ids, stats);
+            parallel_for(pool_, 0, n_, grain, [&](std::size_t b, std::size_t e) {
+                for (std::size_t i = b; i < e; ++i) leaf(i, all, i);
+            });
         }
         // Per chunk: merges made (first) and clusters kept (second), then their exclusive prefix sums.
         std::vector<std::pair<std::uint32_t, std::uint32_t>> counts((n_ + grain - 1) / grain);
@@ -281,8 +277,17 @@ private:
     [[nodiscard]] static bool blocks_first(std::size_t n) { return n >= min_blocks_input && n < (std::size_t{1} << 30); }
     [[nodiscard]] static std::size_t block_count(std::size_t n) { return (n + local_block - 1) / local_block; }
 
-    // Runs the blocks' phase on all n clusters of `all` (`spare`: as large, written) and leaves the
-    // remaining clusters, in order, at the front of `all`; returns their count.
+    // Primitive i in Morton order as clustering node i and as cluster `slot` of `to`.
+    void leaf(std::size_t i, const Clusters& to, std::size_t slot) const {
+        const Aabb<T>& box = boxes_[morton_ids_[i]];
+        nodes_[i] = {box, {0, 0}, 1, 1};
+        to.set(slot, box);
+        to.id[slot] = static_cast<std::uint32_t>(i);
+        to.st[slot] = {ci_ * double(box.half_area()), 1, 1, 0};
+    }
+
+    // Runs the blocks' phase on the n primitives, each block reading its own, and leaves the remaining
+    // clusters, in order, at the front of `all` (`spare`: as large, written); returns their count.
     std::size_t merge_blocks(const Clusters& all, const Clusters& spare, std::uint32_t* nn) const {
         const std::size_t blocks = block_count(n_), r = config_.search_radius;
         std::vector<std::size_t> left(blocks + 1, 0);
@@ -291,7 +296,7 @@ private:
             for (std::size_t q = qb; q < qe; ++q) {
                 const std::size_t first = q * local_block, size = std::min(local_block, n_ - first);
                 Clusters cur = a.view(), next = b.view();
-                for (std::size_t i = 0; i < size; ++i) cur.copy(i, all, first + i);
+                for (std::size_t i = 0; i < size; ++i) leaf(first + i, cur, i);
                 std::uint32_t* const local_nn = nn + first;
                 std::uint32_t node = std::uint32_t(n_ + q * (local_block - 1));
                 std::size_t count = size;
