@@ -103,13 +103,16 @@ TEST(Ploc, SharedMeshesBuildValidTrees) {
 }
 
 TEST(Ploc, DoubleInstantiationBuildsValidTrees) {
-    std::vector<Triangle<double>> tris;
-    for (const auto& t : make_soup(5000, 4))
-        tris.push_back({{t.p0.x, t.p0.y, t.p0.z}, {t.p1.x, t.p1.y, t.p1.z}, {t.p2.x, t.p2.y, t.p2.z}});
-    const std::vector<Aabb<double>> boxes = boxes_of(tris);
-    ThreadPool pool(2);
-    EXPECT_TRUE(same_tree(build_checked(boxes, PlocBuilder<double>::Config{}, &pool),
-                           build_checked(boxes, PlocBuilder<double>::Config{})));
+    // 70,000: past the size from which the first rounds run in blocks.
+    for (const std::size_t n : {5000u, 70000u}) {
+        std::vector<Triangle<double>> tris;
+        for (const auto& t : make_soup(n, 4))
+            tris.push_back({{t.p0.x, t.p0.y, t.p0.z}, {t.p1.x, t.p1.y, t.p1.z}, {t.p2.x, t.p2.y, t.p2.z}});
+        const std::vector<Aabb<double>> boxes = boxes_of(tris);
+        ThreadPool pool(2);
+        EXPECT_TRUE(same_tree(build_checked(boxes, PlocBuilder<double>::Config{}, &pool),
+                               build_checked(boxes, PlocBuilder<double>::Config{}))) << n;
+    }
 }
 
 // ---------------------------------------------------------------------------------- depth guard
