@@ -329,15 +329,33 @@ private:
         page.refined[k] = true;
     }
 
-    [[nodiscard]] Entry entry(std::uint32_t i, std::uint32_t j, Task* task) const {
-        const Aabb<T> box_a = a_.bvh.nodes[i].bounds(), box_b = placed_.box(j);
-        Entry e{box_box_distance_squared(box_a, box_b) * bound_shrink, i, j, box_a.half_area() + box_b.half_area()};
-        if (task && task->view_on && e.bound > T(0) && !prune(e.bound)) e.bound = std::max(e.bound, view_bound(*task, i, j));
+    // A node of a (its own box) or of b (its box placed in a's frame), with that box's half area: a node
+    // pair's opened side changes, the other side's is made once for both children.
+    struct Side {
+        std::uint32_t node;
+        Aabb<T> box;
+        T half_area;
+    };
+    [[nodiscard]] Side side_a(std::uint32_t i) const {
+        const Aabb<T> box = a_.bvh.nodes[i].bounds();
+        return {i, box, box.half_area()};
+    }
+    [[nodiscard]] Side side_b(std::uint32_t j) const {
+        const Aabb<T> box = placed_.box(j);
+        return {j, box, box.half_area()};
+    }
+    [[nodiscard]] Entry entry(std::uint32_t i, std::uint32_t j, Task* task) const { return entry(side_a(i), side_b(j), task); }
+    [[nodiscard]] Entry entry(const Side& sa, const Side& sb, Task* task) const {
+        Entry e{box_box_distance_squared(sa.box, sb.box) * bound_shrink, sa.node, sb.node, sa.half_area + sb.half_area};
+        if (task && task->view_on && e.bound > T(0) && !prune(e.bound))
+            e.bound = std::max(e.bound, view_bound(*task, sa.node, sa.box, sb.node, sb.box));
         return e;
     }
     // The squared distance of the nodes' boxes in the view frame, or 0 where the nodes are too big for it.
     [[nodiscard]] T view_bound(Task& task, std::uint32_t i, std::uint32_t j) const {
-        const Aabb<T> box_a = a_.bvh.nodes[i].bounds(), box_b = placed_.box(j);
+        return view_bound(task, i, a_.bvh.nodes[i].bounds(), j, placed_.box(j));
+    }
+    [[nodiscard]] T view_bound(Task& task, std::uint32_t i, const Aabb<T>& box_a, std::uint32_t j, const Aabb<T>& box_b) const {
         const T best = best_d2_.load(std::memory_order_relaxed);
         const Vec3<T> xa = box_a.extent(), xb = box_b.extent();
         const T ma = std::max({xa.x, xa.y, xa.z}), mb = std::max({xb.x, xb.y, xb.z});
@@ -361,8 +379,9 @@ private:
         const BinaryNode<T>& na = a_.bvh.nodes[e.i];
         const BinaryNode<T>& nb = b_.bvh.nodes[e.j];
         const bool open_a = placed_.open_first(na, nb);
+        const Side kept = open_a ? side_b(e.j) : side_a(e.i);
         for (std::uint32_t k = 0; k < 2; ++k) {
-            const Entry c = open_a ? entry(na.index + k, e.j, task) : entry(e.i, nb.index + k, task);
+            const Entry c = open_a ? entry(side_a(na.index + k), kept, task) : entry(kept, side_b(nb.index + k), task);
             if (!prune(c.bound)) push(c);
         }
         if (task && task->view_on && e.bound > T(0)) refine(*task, !open_a, open_a ? e.i : e.j);
