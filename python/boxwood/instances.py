@@ -92,17 +92,19 @@ class Scene:
         return o, d, _interval(tmin, len(o), "tmin"), _interval(tmax, len(o), "tmax")
 
     def intersect(self, origins, directions, tmin=0.0, tmax=np.inf, mask: int = ALL,
-                  threads: int | None = None) -> SceneHits:
-        """Closest hit of each world-space ray (arguments as for ``BVH.intersect``) over the instances whose
-        mask shares a bit with ``mask``: a :class:`SceneHits` (t, instance_id, prim_id, u, v)."""
+                  threads: int | None = None, ray_order: str = "auto") -> SceneHits:
+        """Closest hit of each world-space ray (arguments, ``ray_order`` too, as for ``BVH.intersect``; the
+        automatic choice weighs the top-level tree and each distinct mesh) over the instances whose mask
+        shares a bit with ``mask``: a :class:`SceneHits` (t, instance_id, prim_id, u, v)."""
         o, d, lo, hi = self._rays(origins, directions, tmin, tmax)
-        return SceneHits(*self._live().intersect(o, d, lo, hi, _mask(mask), _threads(threads)))
+        return SceneHits(*self._live().intersect(o, d, lo, hi, _mask(mask), _threads(threads), ray_order))
 
     def occluded(self, origins, directions, tmin=0.0, tmax=np.inf, mask: int = ALL,
-                 threads: int | None = None) -> np.ndarray:
-        """Whether anything lies on each ray within (tmin, tmax): an (n,) bool array."""
+                 threads: int | None = None, ray_order: str = "auto") -> np.ndarray:
+        """Whether anything lies on each ray within (tmin, tmax): an (n,) bool array (``ray_order`` as for
+        ``intersect``)."""
         o, d, lo, hi = self._rays(origins, directions, tmin, tmax)
-        return self._live().occluded(o, d, lo, hi, _mask(mask), _threads(threads))
+        return self._live().occluded(o, d, lo, hi, _mask(mask), _threads(threads), ray_order)
 
     def closest_point(self, points, max_distance: float = np.inf, mask: int = ALL,
                       threads: int | None = None) -> SceneClosestPoints:

@@ -48,8 +48,9 @@ public:
     std::size_t size() const { return scene_.size(); }
 
     nb::tuple intersect(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
-                        const AnyArray& tmax, std::uint32_t mask, nb::handle threads) {
-        const Lease lease(threads);
+                        const AnyArray& tmax, std::uint32_t mask, nb::handle threads, const std::string& ray_order) {
+        Lease lease(threads);
+        lease.options = batch_options(threads, ray_order);
         const std::vector<Ray<T>> rays =
             PyMeshBvh<T>::gather_rays(origins, directions, tmin, tmax, *lease.pool, lease.options.threads);
         const std::size_t n = rays.size();
@@ -68,8 +69,9 @@ public:
     }
 
     nb::object occluded(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
-                        const AnyArray& tmax, std::uint32_t mask, nb::handle threads) {
-        const Lease lease(threads);
+                        const AnyArray& tmax, std::uint32_t mask, nb::handle threads, const std::string& ray_order) {
+        Lease lease(threads);
+        lease.options = batch_options(threads, ray_order);
         const std::vector<Ray<T>> rays =
             PyMeshBvh<T>::gather_rays(origins, directions, tmin, tmax, *lease.pool, lease.options.threads);
         const std::size_t n = rays.size();
@@ -184,8 +186,10 @@ void register_scene_of(nb::module_& m, const char* name) {
         .def("set_mask", &C::set_mask, "id"_a, "mask"_a)
         .def("remove", &C::remove, "id"_a)
         .def("commit", &C::commit, "threads"_a.none())
-        .def("intersect", &C::intersect, "origins"_a, "directions"_a, "tmin"_a, "tmax"_a, "mask"_a, "threads"_a.none())
-        .def("occluded", &C::occluded, "origins"_a, "directions"_a, "tmin"_a, "tmax"_a, "mask"_a, "threads"_a.none())
+        .def("intersect", &C::intersect, "origins"_a, "directions"_a, "tmin"_a, "tmax"_a, "mask"_a, "threads"_a.none(),
+             "ray_order"_a = "auto")
+        .def("occluded", &C::occluded, "origins"_a, "directions"_a, "tmin"_a, "tmax"_a, "mask"_a, "threads"_a.none(),
+             "ray_order"_a = "auto")
         .def("closest_point", &C::closest_point, "points"_a, "max_distance"_a, "mask"_a, "threads"_a.none())
         .def("overlap_box", &C::overlap_box, "lo"_a, "hi"_a, "mask"_a, "threads"_a.none())
         .def("overlap_sphere", &C::overlap_sphere, "centers"_a, "radii"_a, "mask"_a, "threads"_a.none())

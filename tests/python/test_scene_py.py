@@ -120,3 +120,27 @@ def test_the_blas_is_shared_and_queries_run_in_threads():
     with ThreadPoolExecutor(4) as ex:
         for h in ex.map(lambda _: scene.intersect(o, d, threads=2), range(6)):
             assert np.array_equal(h.t, want.t) and np.array_equal(h.instance_id, want.instance_id)
+
+
+def test_scene_ray_orders_give_the_same_answers():
+    # ray_order as on BVH.intersect: a sorted batch traces the rays in another order and writes each answer
+    # to its own ray's index.
+    (Vs, Fs), (Vb, Fb) = meshes()
+    blas = [boxwood.BVH(Vs, Fs), boxwood.BVH(Vb, Fb)]
+    scene = boxwood.Scene()
+    for i, M in enumerate(placements(30, seed=3)):
+        scene.add(blas[i % 2], transform=M)
+    scene.commit()
+    rng = np.random.default_rng(4)
+    o = rng.uniform(-6, 6, (40000, 3))
+    d = rng.normal(size=(40000, 3))
+    ref = scene.intersect(o, d, ray_order="input")
+    assert ref.hit.sum() > 1000
+    for order in ("sorted", "auto"):
+        h = scene.intersect(o, d, ray_order=order)
+        for field in ("t", "instance_id", "prim_id", "u", "v"):
+            assert np.array_equal(getattr(h, field), getattr(ref, field)), (order, field)
+        assert np.array_equal(scene.occluded(o, d, ray_order=order), ref.hit), order
+    for call in (scene.intersect, scene.occluded):
+        with pytest.raises(ValueError, match="ray_order"):
+            call(o[:4], d[:4], ray_order="morton")
