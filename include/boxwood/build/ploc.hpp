@@ -91,18 +91,12 @@ private:
     // pages (ordinary pages for those too: 1 thread 241-254 ms, 2 threads 153-154).
     static constexpr bool cluster_huge_pages = false;
 
-    // Cluster boxes, one array per coordinate, so that the distance loop over neighbours vectorises.
+    // Cluster boxes, one array per coordinate, so that the distance loop over neighbours vectorises (read and
+    // written through Clusters).
     struct Boxes {
         ScratchArray<T> c[6];  // lo x, y, z, hi x, y, z
         explicit Boxes(std::size_t n) {
             for (auto& a : c) a = ScratchArray<T>(n, cluster_huge_pages);
-        }
-        void set(std::size_t i, const Aabb<T>& b) {
-            c[0][i] = b.lo.x; c[1][i] = b.lo.y; c[2][i] = b.lo.z;
-            c[3][i] = b.hi.x; c[4][i] = b.hi.y; c[5][i] = b.hi.z;
-        }
-        [[nodiscard]] Aabb<T> get(std::size_t i) const {
-            return {{c[0][i], c[1][i], c[2][i]}, {c[3][i], c[4][i], c[5][i]}};
         }
     };
 
