@@ -33,6 +33,8 @@ struct Lease {
     std::shared_ptr<ThreadPool> pool;
     BatchOptions options;
     explicit Lease(nb::handle threads) : pool(pool_lease()), options{resolve_threads(threads)} {}
+    // A ray batch's: ray_order as batch_options reads it.
+    Lease(nb::handle threads, const std::string& ray_order) : pool(pool_lease()), options(batch_options(threads, ray_order)) {}
     // For the kernels that take a pool but no thread cap (collide, distance, builds).
     [[nodiscard]] ThreadPool* whole() const { return options.threads == 1 ? nullptr : pool.get(); }
 };

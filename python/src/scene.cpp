@@ -49,8 +49,7 @@ public:
 
     nb::tuple intersect(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
                         const AnyArray& tmax, std::uint32_t mask, nb::handle threads, const std::string& ray_order) {
-        Lease lease(threads);
-        lease.options = batch_options(threads, ray_order);
+        const Lease lease(threads, ray_order);
         const std::vector<Ray<T>> rays =
             PyMeshBvh<T>::gather_rays(origins, directions, tmin, tmax, *lease.pool, lease.options.threads);
         const std::size_t n = rays.size();
@@ -70,8 +69,7 @@ public:
 
     nb::object occluded(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
                         const AnyArray& tmax, std::uint32_t mask, nb::handle threads, const std::string& ray_order) {
-        Lease lease(threads);
-        lease.options = batch_options(threads, ray_order);
+        const Lease lease(threads, ray_order);
         const std::vector<Ray<T>> rays =
             PyMeshBvh<T>::gather_rays(origins, directions, tmin, tmax, *lease.pool, lease.options.threads);
         const std::size_t n = rays.size();

@@ -120,14 +120,18 @@ struct BlockPairHits {
 
 #if BOXWOOD_X86
 namespace detail {
-// a - s * b in float, fused or not as the scalar test is (see the header comment).
-BOXWOOD_TARGET_AVX2 inline __m128 shear(__m128 a, __m128 s, __m128 b) {
+// a - s * b in float, fused or not as the scalar test is (see the header comment), on four lanes (__m128)
+// or eight (__m256: a pair of blocks).
+template <class V>
+BOXWOOD_TARGET_AVX2 inline V shear(V a, V s, V b) {
+    static_assert(sizeof(V) == 16 || sizeof(V) == 32);
 #ifdef __FMA__
-    return _mm_fnmadd_ps(s, b, a);
+    if constexpr (sizeof(V) == 16) return _mm_fnmadd_ps(s, b, a);
+    else return _mm256_fnmadd_ps(s, b, a);
 #else
-    __m128 p = _mm_mul_ps(s, b);
+    V p = s * b;  // GCC's vector operators: a plain multiply, kept apart from the subtraction below
     asm("" : "+x"(p));
-    return _mm_sub_ps(a, p);
+    return a - p;
 #endif
 }
 
@@ -225,22 +229,13 @@ struct BlockRay {
     auto both = [&](int k, int axis) BOXWOOD_TARGET_AVX512 {
         return _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_load_ps(a.p[k][axis])), _mm_load_ps(b.p[k][axis]), 1);
     };
-    auto shear8 = [&](__m256 x, __m256 s, __m256 z) BOXWOOD_TARGET_AVX512 {
-#ifdef __FMA__
-        return _mm256_fnmadd_ps(s, z, x);
-#else
-        __m256 p = _mm256_mul_ps(s, z);
-        asm("" : "+x"(p));
-        return _mm256_sub_ps(x, p);
-#endif
-    };
     __m512d X[3], Y[3], Z[3];
     for (int k = 0; k < 3; ++k) {
         const __m256 dx = _mm256_sub_ps(both(k, r.kx), ox);
         const __m256 dy = _mm256_sub_ps(both(k, r.ky), oy);
         const __m256 dz = _mm256_sub_ps(both(k, r.kz), oz);
-        X[k] = _mm512_maskz_cvtps_pd(0xFF, shear8(dx, sx, dz));
-        Y[k] = _mm512_maskz_cvtps_pd(0xFF, shear8(dy, sy, dz));
+        X[k] = _mm512_maskz_cvtps_pd(0xFF, detail::shear(dx, sx, dz));
+        Y[k] = _mm512_maskz_cvtps_pd(0xFF, detail::shear(dy, sy, dz));
         Z[k] = _mm512_maskz_cvtps_pd(0xFF, dz);
     }
     const __m512d U = _mm512_sub_pd(_mm512_mul_pd(X[2], Y[1]), _mm512_mul_pd(Y[2], X[1]));
