@@ -123,6 +123,15 @@ public:
     [[nodiscard]] MeshDistance<T> run(const MeshDistanceConfig& config, ThreadPool* pool) {
         if (a_.bvh.empty() || b_.bvh.empty()) return {};
         Task first(a_, b_);
+        // Root boxes that overlap: the meshes may touch, and one thread's smaller-pairs-first search usually
+        // reaches an intersecting leaf pair within a few hundred pairs. With a pool that search comes first,
+        // within a budget: where it finds a contact the answer is 0 and no task is started (two armadillos
+        // touching, 2 threads: 45.6 -> 15 us, see docs/BENCHMARKS.md); elsewhere it leaves its best distance
+        // as the pooled search's first bound. On one thread it is the whole search (see descend).
+        if (pool && entry(0, 0, nullptr).bound == T(0)) {
+            search(entry(0, 0, nullptr), first, touch_budget);
+            if (best_d2_.load(std::memory_order_relaxed) == T(0)) return result();
+        }
         descend(first, pool != nullptr);
         std::vector<Entry> frontier{entry(0, 0, nullptr)};
         const std::size_t target = pool ? pool->size() * config.task_pairs_per_thread : 0;
@@ -150,12 +159,19 @@ public:
                 }
             });
         }
+        return result();
+    }
+
+private:
+    [[nodiscard]] MeshDistance<T> result() const {
         MeshDistance<T> out = best_;
         out.distance = std::sqrt(best_d2_.load());
         return out;
     }
 
-private:
+    // Node pairs popped by the pooled search's first, one-thread attempt where the root boxes overlap (see
+    // run): two touching bunnies or armadillos took 100-170.
+    static constexpr std::size_t touch_budget = 512;
     // Most triangles below a node whose view-frame box is computed (unit: triangle references); larger
     // nodes keep the box bound only. Each triangle is projected at most once per task.
     static constexpr std::uint32_t view_node_triangles = 256;
@@ -179,12 +195,13 @@ private:
     struct Entry {
         T bound;  // squared: no triangle pair below is nearer
         std::uint32_t i, j;
-        T size = T(0);  // sum of the two boxes' half areas (b's in a's frame)
+        // The order among equal bounds, lower first: the sum of the two boxes' half areas (b's in a's frame),
+        // or for a bound of 0, contact_order.
+        T size = T(0);
     };
-    // Among equal bounds the smaller boxes first. Where the meshes touch many pairs have bound 0 (their
-    // boxes overlap) and the search stops at the first intersecting leaf pair: taking the smaller pairs
-    // first goes down to the leaves. On two bunnies overlapping by 0 / 0.05 / 0.2 / 0.5 of the diagonal it
-    // popped 164 / 145 / 100 / 123 node pairs, against 625 / 520 / 769 / 392 in the heap's own order.
+    // Among equal bounds the lower `size` first. Where the meshes touch, many pairs have bound 0 (their boxes
+    // overlap) and the search stops at the first intersecting leaf pair, so the order among them decides how
+    // many pairs are opened before it: see contact_order.
     struct Farther {
         bool operator()(const Entry& x, const Entry& y) const {
             return x.bound > y.bound || (x.bound == y.bound && x.size > y.size);
@@ -347,10 +364,29 @@ private:
     [[nodiscard]] Entry entry(std::uint32_t i, std::uint32_t j, Task* task) const { return entry(side_a(i), side_b(j), task); }
     [[nodiscard]] Entry entry(const Side& sa, const Side& sb, Task* task) const {
         Entry e{box_box_distance_squared(sa.box, sb.box) * bound_shrink, sa.node, sb.node, sa.half_area + sb.half_area};
+        if (e.bound == T(0)) e.size = contact_order(sa.box, sb.box, e.size);
         if (task && task->view_on && e.bound > T(0) && !prune(e.bound))
             e.bound = std::max(e.bound, view_bound(*task, sa.node, sa.box, sb.node, sb.box));
         return e;
     }
+    // The order of a pair whose boxes overlap (bound 0): the larger the half area of the boxes' overlap
+    // against their sizes (half areas summed, raised to 1.25), the sooner, as -overlap / size^1.25. A pair
+    // whose boxes overlap over much of their extent, and smaller pairs among those, hold an intersecting
+    // triangle pair more often; the search opens such pairs first and so dives to the first contact. Smaller
+    // pairs first, by size alone, as before (measured on 84 placements of seven shared meshes against a
+    // copy rotated about a random axis, shifted by up to 0.3 of the diagonal, a third of them scaled by 0.5;
+    // 81 touch; 1 thread): popped node pairs, geometric mean 195 -> 77, most 171,376 -> 1,843 (the
+    // conference room, where the smallest pairs were the flat boxes of its floors and walls); time 20.8 ->
+    // 8.5 us, most 24.6 ms -> 0.32 ms. The exponents 1 and 1.5 gave 10.5 and 10.1 us. NaN (infinite areas)
+    // orders as 0.
+    [[nodiscard]] static T contact_order(const Aabb<T>& a, const Aabb<T>& b, T size) {
+        if (!(size > T(0))) return -std::numeric_limits<T>::infinity();  // points: leaves, open them first
+        const Vec3<T> e = max(min(a.hi, b.hi) - max(a.lo, b.lo), Vec3<T>(T(0)));
+        const T overlap = e.x * e.y + e.y * e.z + e.z * e.x;
+        const T order = -overlap / (size * std::sqrt(std::sqrt(size)));
+        return order == order ? order : T(0);
+    }
+
     // The squared distance of the nodes' boxes in the view frame, or 0 where the nodes are too big for it.
     [[nodiscard]] T view_bound(Task& task, std::uint32_t i, std::uint32_t j) const {
         return view_bound(task, i, a_.bvh.nodes[i].bounds(), j, placed_.box(j));
@@ -462,7 +498,8 @@ private:
         }
     }
 
-    void search(const Entry& start, Task& task) {
+    // The branch and bound from `start`, popping at most `budget` node pairs.
+    void search(const Entry& start, Task& task, std::size_t budget = std::numeric_limits<std::size_t>::max()) {
         if (prune(start.bound)) return;
         if (!task.view_on) {
             Vec3<T> d;
@@ -474,7 +511,7 @@ private:
         }
         std::priority_queue<Entry, std::vector<Entry>, Farther> queue;
         queue.push(start);
-        while (!queue.empty()) {
+        for (; !queue.empty() && budget > 0; --budget) {
             const Entry e = queue.top();
             queue.pop();
             if (prune(e.bound)) return;  // the queue is ordered: nothing after it is nearer
