@@ -369,24 +369,12 @@ private:
             e.bound = std::max(e.bound, view_bound(*task, sa.node, sa.box, sb.node, sb.box));
         return e;
     }
-    // The order of a pair whose boxes overlap (bound 0): the larger the half area of the boxes' overlap
-    // against their sizes (half areas summed, raised to 1.25), the sooner, as -overlap / size^1.25. A pair
-    // whose boxes overlap over much of their extent, and smaller pairs among those, hold an intersecting
-    // triangle pair more often; the search opens such pairs first and so dives to the first contact. Smaller
-    // pairs first, by size alone, as before (measured on 84 placements of seven shared meshes against a
-    // copy rotated about a random axis, shifted by up to 0.3 of the diagonal, a third of them scaled by 0.5;
-    // 81 touch; 1 thread): popped node pairs, geometric mean 195 -> 77, most 171,376 -> 1,843 (the
-    // conference room, where the smallest pairs were the flat boxes of its floors and walls); time 20.8 ->
-    // 8.5 us, most 24.6 ms -> 0.32 ms. The exponents 1 and 1.5 gave 10.5 and 10.1 us. NaN (infinite areas)
-    // orders as 0.
-    [[nodiscard]] static T contact_order(const Aabb<T>& a, const Aabb<T>& b, T size) {
-        if (!(size > T(0))) return -std::numeric_limits<T>::infinity();  // points: leaves, open them first
-        const Vec3<T> e = max(min(a.hi, b.hi) - max(a.lo, b.lo), Vec3<T>(T(0)));
-        const T overlap = e.x * e.y + e.y * e.z + e.z * e.x;
-        const T order = -overlap / (size * std::sqrt(std::sqrt(size)));
-        return order == order ? order : T(0);
-    }
-
+    // The order of a pair whose boxes overlap (bound 0): detail::contact_order (collide.hpp). Against the
+    // smaller pairs first, by size alone, as before (measured on 84 placements of seven shared meshes against
+    // a copy rotated about a random axis, shifted by up to 0.3 of the diagonal, a third of them scaled by 0.5;
+    // 81 touch; 1 thread): popped node pairs, geometric mean 195 -> 77, most 171,376 -> 1,843 (the conference
+    // room, where the smallest pairs were the flat boxes of its floors and walls); time 20.8 -> 8.5 us, most
+    // 24.6 ms -> 0.32 ms. The exponents 1 and 1.5 gave 10.5 and 10.1 us.
     // The squared distance of the nodes' boxes in the view frame, or 0 where the nodes are too big for it.
     [[nodiscard]] T view_bound(Task& task, std::uint32_t i, std::uint32_t j) const {
         return view_bound(task, i, a_.bvh.nodes[i].bounds(), j, placed_.box(j));
