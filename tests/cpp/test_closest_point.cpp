@@ -368,6 +368,51 @@ TEST(ClosestPointWide, EveryKernelMatchesBruteForce) {
     }
 }
 
+#if BOXWOOD_X86
+// The AVX-512 kernel's pair forms against the AVX2 block forms they widen: for two blocks (random, thin and
+// tiny triangles, padding lanes) and points near and far, pair_candidates is block_candidates of the first
+// block in bits 0-3 and of the second in bits 4-7, bit for bit, and pair_estimates gives each lane the block
+// form's estimate within the two slacks (the kernels' may_beat margin) and a slack within 1e-12 of its own.
+TEST(ClosestPointWide, PairFormsEqualTheBlockForms) {
+    if (!cpu_supports(Isa::avx512)) GTEST_SKIP() << "this CPU has no AVX-512: the pair forms are never used here";
+    std::mt19937 rng(31);
+    std::uniform_real_distribution<float> u(-1, 1);
+    auto vertex = [&](float scale) { return Vec3<float>{u(rng) * scale, u(rng) * scale, u(rng) * scale}; };
+    std::size_t estimated = 0;
+    for (int round = 0; round < 3000; ++round) {
+        TriangleBlock blocks[2];
+        for (TriangleBlock& b : blocks)
+            for (std::uint32_t lane = 0; lane < 4; ++lane) {
+                const int kind = int(rng() % 5);
+                const Vec3<float> p0 = vertex(10);
+                Triangle<float> t{p0, p0 + vertex(1), p0 + vertex(1)};
+                if (kind == 1) t.p2 = t.p0 + (t.p1 - t.p0) * 0.5f + vertex(1e-6f);  // thin
+                if (kind == 2) t = {p0, p0 + vertex(1e-5f), p0 + vertex(1e-5f)};     // tiny
+                b.set(lane, t, kind == 3 ? invalid_id : std::uint32_t(round * 8 + int(lane)));
+            }
+        const float q[3] = {u(rng) * (round % 2 ? 400.0f : 12.0f), u(rng) * 12, u(rng) * 12};
+        const detail::nearest_avx512::Point point(q);
+        const float limit = round % 3 ? std::numeric_limits<float>::infinity() : float(rng() % 400);
+        const unsigned pair = detail::nearest_avx512::pair_candidates(blocks[0], blocks[1], point, limit);
+        const unsigned one = detail::nearest_avx2::block_candidates(blocks[0], point, limit),
+                       two = detail::nearest_avx2::block_candidates(blocks[1], point, limit);
+        ASSERT_EQ(pair, one | (two << 4)) << "round " << round;
+        alignas(64) double e8[8], s8[8];
+        alignas(32) double e4[8], s4[8];
+        detail::nearest_avx512::pair_estimates(blocks[0], blocks[1], point, e8, s8);
+        detail::nearest_avx2::block_estimates(blocks[0], point, e4, s4);
+        detail::nearest_avx2::block_estimates(blocks[1], point, e4 + 4, s4 + 4);
+        for (int l = 0; l < 8; ++l) {
+            if (blocks[l >> 2].prim[l & 3] == invalid_id) continue;
+            EXPECT_LE(std::abs(e8[l] - e4[l]), s8[l] + s4[l]) << "round " << round << " lane " << l;
+            EXPECT_NEAR(s8[l], s4[l], 1e-12 * std::max(1.0, s4[l])) << "round " << round << " lane " << l;
+            estimated += e4[l] > 0;
+        }
+    }
+    EXPECT_GT(estimated, 10000u);  // most lanes get an estimate (not the 0 of an untrusted one)
+}
+#endif
+
 // closest_point on a float mesh takes the wide path when the wide form is built and the binary one when it is
 // not; both give the oracle's distance.
 TEST(ClosestPointWide, WideAndBinaryPathsAgree) {

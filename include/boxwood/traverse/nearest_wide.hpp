@@ -11,8 +11,8 @@
 // the radius widened by 2 gamma(4), as the binary traversal does, so nothing the binary traversal would test
 // is pruned here.
 //
-// Kernels: AVX2 (run on AVX-512 CPUs too: eight floats per node fill one ymm register) and portable
-// scalar, chosen at run time like the ray kernels of traverse/wide.hpp.
+// Kernels: AVX-512 (the AVX2 kernel's node steps, eight floats per node in one ymm register, with a leaf's
+// blocks in pairs), AVX2 and portable scalar, chosen at run time like the ray kernels of traverse/wide.hpp.
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
@@ -305,6 +305,134 @@ BOXWOOD_TARGET_AVX2 inline void block_estimates(const TriangleBlock& b, const Po
 #include "boxwood/traverse/nearest_wide_kernel.inl"
 #undef BOXWOOD_NEAREST_TARGET
 }  // namespace nearest_avx2
+
+// ---------------------------------------------------------------------------------------------- AVX-512
+// The AVX2 kernel's node steps, with a leaf's blocks taken two at a time: the triangle boxes of both blocks
+// in one ymm pass and the estimates of all eight triangles in zmm registers of doubles, block_candidates' and
+// block_estimates' operations lane for lane (the same masks; the estimates within the same slack, which
+// covers fused or unfused rounding). The radius is the one before the pair's first exact test for both
+// blocks' box filter, and each exact test is still preceded by may_beat_one against the radius as it is then,
+// so the same triangles decide the answer.
+namespace nearest_avx512 {
+#define BOXWOOD_NEAREST_TARGET BOXWOOD_TARGET_AVX512
+#define BOXWOOD_NEAREST_PAIRS 1
+struct Point : nearest_avx2::Point {
+    __m512d d8[3];       // the point in double, eight lanes
+    __m512d magnitude8;  // max |p[a]|
+    BOXWOOD_TARGET_AVX512 explicit Point(const float q[3])
+        : nearest_avx2::Point(q), d8{_mm512_set1_pd(q[0]), _mm512_set1_pd(q[1]), _mm512_set1_pd(q[2])},
+          magnitude8(_mm512_set1_pd(std::max(std::fabs(double(q[0])), std::max(std::fabs(double(q[1])), std::fabs(double(q[2])))))) {}
+};
+using nearest_avx2::block_candidates;
+using nearest_avx2::block_estimates;
+using nearest_avx2::child_distances;
+using nearest_avx2::may_beat;
+using nearest_avx2::nearest_child;
+
+// Row (vertex k, axis a) of two blocks: lanes 0-3 from `a`, 4-7 from `b`.
+BOXWOOD_TARGET_AVX512 inline __m256 pair_row(const TriangleBlock& a, const TriangleBlock& b, int k, int axis) {
+    return _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_load_ps(a.p[k][axis])), _mm_load_ps(b.p[k][axis]), 1);
+}
+BOXWOOD_TARGET_AVX512 inline __m256 pair_axis_distance(const TriangleBlock& a, const TriangleBlock& b, int axis, __m256 p) {
+    const __m256 v0 = pair_row(a, b, 0, axis), v1 = pair_row(a, b, 1, axis), v2 = pair_row(a, b, 2, axis);
+    const __m256 lo = _mm256_min_ps(v0, _mm256_min_ps(v1, v2)), hi = _mm256_max_ps(v0, _mm256_max_ps(v1, v2));
+    return _mm256_max_ps(_mm256_max_ps(_mm256_sub_ps(lo, p), _mm256_sub_ps(p, hi)), _mm256_setzero_ps());
+}
+// block_candidates of a (bits 0-3) and of b (bits 4-7).
+BOXWOOD_TARGET_AVX512 inline unsigned pair_candidates(const TriangleBlock& a, const TriangleBlock& b, const Point& q, float limit) {
+    const __m256 dx = pair_axis_distance(a, b, 0, q.x8), dy = pair_axis_distance(a, b, 1, q.y8), dz = pair_axis_distance(a, b, 2, q.z8);
+    const __m256 d8 = _mm256_add_ps(_mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)), _mm256_mul_ps(dz, dz));
+    const __m256i ids = _mm256_inserti128_si256(_mm256_castsi128_si256(_mm_load_si128(reinterpret_cast<const __m128i*>(a.prim))),
+                                                _mm_load_si128(reinterpret_cast<const __m128i*>(b.prim)), 1);
+    const unsigned padding = _mm256_cmpeq_epi32_mask(ids, _mm256_set1_epi32(int(invalid_id)));
+    return unsigned(_mm256_cmp_ps_mask(d8, _mm256_set1_ps(limit), _CMP_LE_OQ)) & ~padding & 0xFFu;
+}
+// may_beat over eight lanes.
+BOXWOOD_TARGET_AVX512 inline unsigned pair_may_beat(const double* estimate, const double* slack, float radius2) {
+    const double r2 = double(radius2) * (1.0 + 0x1p-23);
+    const __m512d e = _mm512_load_pd(estimate), s = _mm512_load_pd(slack), R = _mm512_set1_pd(r2);
+    const __m512d reach = _mm512_add_pd(R, _mm512_mul_pd(s, _mm512_add_pd(_mm512_set1_pd(2.0 * std::sqrt(r2)), s)));
+    return unsigned(_mm512_cmp_pd_mask(e, R, _CMP_LE_OQ) | _mm512_cmp_pd_mask(e, reach, _CMP_LE_OQ));
+}
+// block_estimates (see there: the expressions, the regions' order, the trusted lanes and the slack) over the
+// eight triangles of a and b.
+BOXWOOD_TARGET_AVX512 inline void pair_estimates(const TriangleBlock& ta, const TriangleBlock& tb, const Point& q, double* d2, double* slack) {
+    // (Conversions, maxima and square roots in their zero-masked forms with every lane kept: GCC 12's unmasked
+    // ones start from an undefined register and warn under -Wall.)
+    auto load = [&](int k, int a) BOXWOOD_TARGET_AVX512 { return _mm512_maskz_cvtps_pd(0xFF, pair_row(ta, tb, k, a)); };
+    auto dot3 = [&](const __m512d* x, const __m512d* y) BOXWOOD_TARGET_AVX512 {
+        return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(x[0], y[0]), _mm512_mul_pd(x[1], y[1])), _mm512_mul_pd(x[2], y[2]));
+    };
+    const __m512d zero = _mm512_setzero_pd(), one = _mm512_set1_pd(1.0);
+    __m512d A[3], ab[3], ac[3], ap[3], bp[3], cp[3], bc[3];
+    for (int a = 0; a < 3; ++a) {
+        A[a] = load(0, a);
+        const __m512d B = load(1, a), C = load(2, a);
+        ab[a] = _mm512_sub_pd(B, A[a]);
+        ac[a] = _mm512_sub_pd(C, A[a]);
+        bc[a] = _mm512_sub_pd(C, B);
+        ap[a] = _mm512_sub_pd(q.d8[a], A[a]);
+        bp[a] = _mm512_sub_pd(q.d8[a], B);
+        cp[a] = _mm512_sub_pd(q.d8[a], C);
+    }
+    const __m512d d1 = dot3(ab, ap), d2_ = dot3(ac, ap), d3 = dot3(ab, bp), d4 = dot3(ac, bp), d5 = dot3(ab, cp),
+                  d6 = dot3(ac, cp);
+    const __m512d vc = _mm512_sub_pd(_mm512_mul_pd(d1, d4), _mm512_mul_pd(d3, d2_));
+    const __m512d vb = _mm512_sub_pd(_mm512_mul_pd(d5, d2_), _mm512_mul_pd(d1, d6));
+    const __m512d va = _mm512_sub_pd(_mm512_mul_pd(d3, d6), _mm512_mul_pd(d5, d4));
+    auto le = [&](__m512d x, __m512d y) BOXWOOD_TARGET_AVX512 { return _mm512_cmp_pd_mask(x, y, _CMP_LE_OQ); };
+    auto gt = [&](__m512d x, __m512d y) BOXWOOD_TARGET_AVX512 { return _mm512_cmp_pd_mask(x, y, _CMP_GT_OQ); };
+    // Regions in the exact test's order of priority: A, B, AB, C, AC, BC, then the face.
+    const __mmask8 in_a = le(d1, zero) & le(d2_, zero);
+    const __mmask8 in_b = le(zero, d3) & le(d4, d3);
+    const __m512d ab_len = _mm512_sub_pd(d1, d3);
+    const __mmask8 in_ab = le(vc, zero) & le(zero, d1) & le(d3, zero) & gt(ab_len, zero);
+    const __mmask8 in_c = le(zero, d6) & le(d5, d6);
+    const __m512d ac_len = _mm512_sub_pd(d2_, d6);
+    const __mmask8 in_ac = le(vb, zero) & le(zero, d2_) & le(d6, zero) & gt(ac_len, zero);
+    const __m512d e1 = _mm512_sub_pd(d4, d3), e2 = _mm512_sub_pd(d5, d6), bc_len = _mm512_add_pd(e1, e2);
+    const __mmask8 in_bc = le(va, zero) & le(zero, e1) & le(zero, e2) & gt(bc_len, zero);
+    const __m512d denom = _mm512_add_pd(_mm512_add_pd(va, vb), vc);
+    const __m512d inv = _mm512_div_pd(one, denom);
+    __m512d u = _mm512_mul_pd(vb, inv), v = _mm512_mul_pd(vc, inv);
+    const __m512d edge_num = _mm512_mask_blend_pd(in_ab, _mm512_mask_blend_pd(in_ac, e1, d2_), d1);
+    const __m512d edge_len = _mm512_mask_blend_pd(in_ab, _mm512_mask_blend_pd(in_ac, bc_len, ac_len), ab_len);
+    const __m512d s_edge = _mm512_div_pd(edge_num, edge_len);
+    u = _mm512_mask_blend_pd(in_bc, u, _mm512_sub_pd(one, s_edge));
+    v = _mm512_mask_blend_pd(in_bc, v, s_edge);
+    u = _mm512_mask_blend_pd(in_ac, u, zero);
+    v = _mm512_mask_blend_pd(in_ac, v, s_edge);
+    u = _mm512_mask_blend_pd(in_c, u, zero);
+    v = _mm512_mask_blend_pd(in_c, v, one);
+    u = _mm512_mask_blend_pd(in_ab, u, s_edge);
+    v = _mm512_mask_blend_pd(in_ab, v, zero);
+    u = _mm512_mask_blend_pd(in_b, u, one);
+    v = _mm512_mask_blend_pd(in_b, v, zero);
+    u = _mm512_mask_blend_pd(in_a, u, zero);
+    v = _mm512_mask_blend_pd(in_a, v, zero);
+    __m512d diff[3];
+    for (int a = 0; a < 3; ++a)
+        diff[a] = _mm512_sub_pd(q.d8[a], _mm512_add_pd(_mm512_add_pd(A[a], _mm512_mul_pd(ab[a], u)), _mm512_mul_pd(ac[a], v)));
+    __m512d est = dot3(diff, diff);
+    // Thin triangles in the face region (where the exact test may take its boundary form) and NaN: test.
+    const __m512d l2 = _mm512_maskz_max_pd(0xFF, dot3(ab, ab), _mm512_maskz_max_pd(0xFF, dot3(ac, ac), dot3(bc, bc)));
+    const __mmask8 not_face = in_a | in_b | in_ab | in_c | in_ac | in_bc;
+    const __mmask8 thick = gt(denom, _mm512_mul_pd(_mm512_set1_pd(0x1p-30), _mm512_mul_pd(l2, l2)));
+    const __mmask8 trusted = (not_face | thick) & _mm512_cmp_pd_mask(est, est, _CMP_ORD_Q);
+    est = _mm512_mask_blend_pd(trusted, zero, est);
+    auto amax = [&](const __m512d* x) BOXWOOD_TARGET_AVX512 {
+        return _mm512_maskz_max_pd(0xFF, _mm512_abs_pd(x[0]), _mm512_maskz_max_pd(0xFF, _mm512_abs_pd(x[1]), _mm512_abs_pd(x[2])));
+    };
+    const __m512d L = _mm512_maskz_sqrt_pd(0xFF, l2);
+    const __m512d kappa = _mm512_mask_blend_pd(thick, zero, _mm512_mul_pd(_mm512_mul_pd(dot3(ap, ap), l2), inv));
+    const __m512d scale = _mm512_add_pd(_mm512_add_pd(q.magnitude8, amax(A)), _mm512_mul_pd(L, _mm512_add_pd(one, kappa)));
+    _mm512_store_pd(d2, est);
+    _mm512_store_pd(slack, _mm512_mul_pd(_mm512_set1_pd(0x1p-40), scale));
+}
+#include "boxwood/traverse/nearest_wide_kernel.inl"
+#undef BOXWOOD_NEAREST_PAIRS
+#undef BOXWOOD_NEAREST_TARGET
+}  // namespace nearest_avx512
 #endif
 
 }  // namespace detail
@@ -317,7 +445,11 @@ void traverse_nearest_wide(const Node* nodes, const TriangleBlock* blocks, const
     static_assert(std::is_same_v<Node, WideNode<8>>, "the nearest traversal reads WideNode<8>");
     const float q[3] = {p.x, p.y, p.z};
 #if BOXWOOD_X86
-    if (resolve(isa) != Isa::scalar) return detail::nearest_avx2::nearest_wide(nodes, blocks, q, radius2, leaf);
+    switch (resolve(isa)) {
+        case Isa::avx512: return detail::nearest_avx512::nearest_wide(nodes, blocks, q, radius2, leaf);
+        case Isa::avx2: return detail::nearest_avx2::nearest_wide(nodes, blocks, q, radius2, leaf);
+        default: break;
+    }
 #endif
     detail::nearest_scalar::nearest_wide(nodes, blocks, q, radius2, leaf);
 }
