@@ -241,6 +241,7 @@ void closest_point_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> points
     detail::for_each_point_chunk(points, pool, options, [&](const detail::PointChunk& chunk) {
         detail::DistanceHint<T> hint;
         for (std::size_t k = chunk.b; k < chunk.e; ++k) {
+            chunk.prefetch(points.data(), out.data(), k);
             const std::size_t i = chunk[k];
             out[i] = detail::closest_point_bounded(mesh, points[i], max_distance, hint.bound2(points[i]));
             hint.update(out[i].found(), out[i].point);

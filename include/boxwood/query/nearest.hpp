@@ -94,6 +94,7 @@ void nearest_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> points, std:
     detail::for_each_point_chunk(points, pool, options, [&](const detail::PointChunk& chunk) {
         std::vector<Neighbor<T>> row(k);
         for (std::size_t c = chunk.b; c < chunk.e; ++c) {
+            chunk.prefetch(points.data(), c);
             const std::size_t i = chunk[c];
             nearest(mesh, points[i], std::span<Neighbor<T>>(row), max_distance);
             for (std::size_t j = 0; j < k; ++j) {

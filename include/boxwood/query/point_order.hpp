@@ -74,6 +74,23 @@ struct PointChunk {
     const std::uint32_t* order;
     std::size_t b, e;
     [[nodiscard]] std::size_t operator[](std::size_t k) const { return order ? order[k] : k; }
+    // In Morton order a chunk's points (and the results written to their indices) are scattered over the
+    // batch: asks for the cache lines of the one `prefetch_distance` queries ahead of k, in `points` and in
+    // `out` (for writing). In input order they stream, and nothing is asked. (In closest_point_batch the load
+    // of each point missed the cache: 7% of a query on the bunny's 2^18 points.)
+    static constexpr std::size_t prefetch_distance = 8;
+    template <class P, class Out>
+    void prefetch(const P* points, Out* out, std::size_t k) const {
+        if (!order || k + prefetch_distance >= e) return;
+        const std::size_t i = order[k + prefetch_distance];
+        __builtin_prefetch(points + i);
+        __builtin_prefetch(out + i, 1);
+    }
+    // The point alone (results of several entries per point).
+    template <class P>
+    void prefetch(const P* points, std::size_t k) const {
+        if (order && k + prefetch_distance < e) __builtin_prefetch(points + order[k + prefetch_distance]);
+    }
 };
 
 // chunk(PointChunk) for every chunk of the batch, spread over the pool, the points in Morton order.

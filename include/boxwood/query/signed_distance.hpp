@@ -251,6 +251,7 @@ void signed_distance_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> poin
     detail::for_each_point_chunk(points, pool, options, [&](const detail::PointChunk& chunk) {
         detail::PointScratch<T> scratch;
         for (std::size_t k = chunk.b; k < chunk.e; ++k) {
+            chunk.prefetch(points.data(), out.data(), k);
             const std::size_t i = chunk[k];
             out[i] = detail::signed_distance_unchecked(mesh, points[i], config, sources, &scratch);
         }
@@ -267,6 +268,7 @@ void contains_batch(const MeshBvh<T>& mesh, std::span<const Vec3<T>> points, std
     detail::for_each_point_chunk(points, pool, options, [&](const detail::PointChunk& chunk) {
         detail::PointScratch<T> scratch;
         for (std::size_t k = chunk.b; k < chunk.e; ++k) {
+            chunk.prefetch(points.data(), out.data(), k);
             const std::size_t i = chunk[k];
             out[i] = detail::inside_unchecked(mesh, points[i], config, sources, &scratch);
         }
