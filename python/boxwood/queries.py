@@ -13,7 +13,7 @@ __all__ = ["collide", "distance"]
 def _pair(a: BVH, b: BVH) -> None:
     if not (isinstance(a, BVH) and isinstance(b, BVH)):
         raise TypeError("a and b must be boxwood.BVH objects")
-    if a.dtype != b.dtype:
+    if type(a._impl) is not type(b._impl):  # the dtypes differ (comparing np.dtype objects: 0.3 us a call)
         raise ValueError(f"a and b must have the same dtype, got {a.dtype} and {b.dtype}")
 
 
