@@ -3,6 +3,8 @@
 // meshes, and the batch form from several threads.
 #include <gtest/gtest.h>
 
+#include <random>
+
 #include <cmath>
 #include <limits>
 #include <string>
@@ -75,6 +77,32 @@ TYPED_TEST(WindingTest, OpenMeshIsFractional) {
     EXPECT_NEAR(double(winding_number(mesh, data, Vec3<T>{0, 0, 0})), 0.5, 0.06);
     const WindingConfig<T> exact{std::numeric_limits<T>::infinity()};
     EXPECT_NEAR(double(winding_number(mesh, data, Vec3<T>{0, 0, 0}, exact)), 0.5, 1e-6);
+}
+
+// Far from an open mesh the expansions alone answer, and their order-1 term (the moment) carries the error
+// down to order 2: on a hemisphere of radius 1 seen from 3 to 12 radii away, |w - exact| d^3 stays below 0.06
+// (measured 0.029; without the moment term 0.22-0.55, without its trace 0.125). Checks the float path (the
+// wide kernel, where the CPU has AVX-512) and the double one (the binary kernel) alike.
+TYPED_TEST(WindingTest, FarFieldCarriesTheMoment) {
+    using T = TypeParam;
+    auto tris = as_scalar<T>(make_sphere(4, {0, 0, 0}, 1).triangles());
+    std::erase_if(tris, [](const Triangle<T>& t) { return t.centroid().z > T(0); });
+    const MeshBvh<T> mesh = build_mesh_bvh<T>(tris);
+    const WindingData<T> data = build_winding_data(mesh);
+    std::mt19937 rng(5);
+    std::normal_distribution<double> g;
+    double worst = 0;
+    for (int i = 0; i < 200; ++i) {
+        Vec3<double> d{g(rng), g(rng), g(rng)};
+        d = d * ((3.0 + 9.0 * double(i) / 200.0) / length(d));
+        const Vec3<T> p{T(d.x), T(d.y), T(d.z)};
+        const double exact = double(oracle_winding(std::span<const Triangle<T>>(tris), p));
+        const double fast = double(winding_number(mesh, data, p));
+        const double dist = length(d);
+        worst = std::max(worst, std::abs(fast - exact) * dist * dist * dist);
+    }
+    std::printf("hemisphere far field %s: max |w - exact| d^3 = %.3g\n", sizeof(T) == 4 ? "float" : "double", worst);
+    EXPECT_LT(worst, 0.06);
 }
 
 TYPED_TEST(WindingTest, SoupAndDegenerate) {

@@ -33,7 +33,12 @@
 
 #include "boxwood/build/config.hpp"
 #include "boxwood/mesh_bvh.hpp"
+#include "boxwood/simd/cpu.hpp"
 #include "boxwood/traverse/batch.hpp"
+
+#if BOXWOOD_X86
+#include <immintrin.h>
+#endif
 
 namespace boxwood {
 
@@ -48,8 +53,15 @@ struct WindingData {
         std::array<T, 9> moment{};  // row-major sum of (a_t n_t) (c_t - center)^T, order 1
     };
     std::vector<Expansion> expansions;
+    // The same expansions for the children of a float mesh's 8-wide form (mesh.wide), SoA per node:
+    // wide[n] lane l is node n's child l (an empty lane has radius -1). What the AVX-512 kernel reads; empty
+    // for double meshes and meshes without a wide form.
+    struct WideExpansions {
+        float center[3][8], radius[8], normal_sum[3][8], trace[8], moment[9][8];
+    };
+    std::vector<WideExpansions> wide;
 
-    [[nodiscard]] std::size_t bytes() const { return expansions.size() * sizeof(Expansion); }
+    [[nodiscard]] std::size_t bytes() const { return expansions.size() * sizeof(Expansion) + wide.size() * sizeof(WideExpansions); }
 };
 
 // Query-time accuracy of the fast winding number.
@@ -91,6 +103,101 @@ std::vector<std::uint32_t> preorder(const BinaryBvh<T>& bvh) {
         }
     }
     return order;
+}
+}  // namespace detail
+
+namespace detail {
+// An expansion in double while it is built: centre, area-weighted normal sum, total area (the weight for
+// re-centring), radius and first moment, as build_winding_data's.
+struct WindingWork {
+    Vec3<double> center, normal_sum;
+    double radius = 0, area = 0;
+    std::array<double, 9> moment{};
+};
+
+// The expansions of the wide form's children, bottom-up from its blocks (the same sums as the binary
+// tree's: a leaf's from its triangles, an inner child's from its children re-centred, the radius capped by
+// the distance to the child's box corners). Returns the expansion of the subtree under `word`.
+inline WindingWork wide_expansion(const WideMeshBvh<WideNode<8>>& tree, std::uint32_t word, const Aabb<float>& box,
+                                  std::vector<typename WindingData<float>::WideExpansions>& out) {
+    using E = double;
+    WindingWork w;
+    const Vec3<E> lo = widen_vec<E>(box.lo), hi = widen_vec<E>(box.hi);
+    auto box_radius = [&](const Vec3<E>& c) { return length(max(hi - c, c - lo)); };
+    if (wide::is_leaf(word)) {
+        auto each = [&](auto&& f) {
+            for (std::uint32_t b = wide::leaf_first(word), e = b + wide::leaf_count(word); b < e; ++b)
+                for (unsigned l = 0; l < 4; ++l)
+                    if (tree.blocks[b].prim[l] != invalid_id) {
+                        const Triangle<float> t = tree.blocks[b].triangle(l);
+                        f(widen_vec<E>(t.p0), widen_vec<E>(t.p1), widen_vec<E>(t.p2));
+                    }
+        };
+        Vec3<E> weighted{};
+        each([&](const Vec3<E>& p0, const Vec3<E>& p1, const Vec3<E>& p2) {
+            const Vec3<E> an = cross(p1 - p0, p2 - p0) * 0.5;
+            const E a = length(an);
+            w.normal_sum = w.normal_sum + an;
+            w.area += a;
+            weighted = weighted + (p0 + p1 + p2) * (a / 3.0);
+        });
+        w.center = w.area > 0 ? weighted * (1.0 / w.area) : (lo + hi) * 0.5;
+        each([&](const Vec3<E>& p0, const Vec3<E>& p1, const Vec3<E>& p2) {
+            w.radius = std::max({w.radius, length(p0 - w.center), length(p1 - w.center), length(p2 - w.center)});
+            const Vec3<E> an = cross(p1 - p0, p2 - p0) * 0.5;
+            const Vec3<E> d = (p0 + p1 + p2) * (1.0 / 3.0) - w.center;
+            for (std::size_t x = 0; x < 3; ++x)
+                for (std::size_t y = 0; y < 3; ++y) w.moment[x * 3 + y] += an[x] * d[y];
+        });
+        return w;
+    }
+    const WideNode<8>& node = tree.nodes[word];
+    WindingWork kids[8];
+    Vec3<E> weighted{};
+    for (unsigned l = 0; l < 8; ++l) {
+        if (node.child[l] == wide::empty_child) continue;
+        kids[l] = wide_expansion(tree, node.child[l], node.box(l), out);
+        w.area += kids[l].area;
+        w.normal_sum = w.normal_sum + kids[l].normal_sum;
+        weighted = weighted + kids[l].center * kids[l].area;
+    }
+    auto& x = out[word];
+    for (unsigned l = 0; l < 8; ++l) {
+        x.radius[l] = -1.0f;
+        for (std::size_t a = 0; a < 3; ++a) x.center[a][l] = x.normal_sum[a][l] = 0.0f;
+        for (std::size_t j = 0; j < 9; ++j) x.moment[j][l] = 0.0f;
+        x.trace[l] = 0.0f;
+        if (node.child[l] == wide::empty_child) continue;
+        const WindingWork& k = kids[l];
+        const Vec3<float> c{float(k.center.x), float(k.center.y), float(k.center.z)};
+        // Rounding the centre to float moves it; the radius grows by that much so it stays a bound.
+        const E r = k.radius + length(widen_vec<E>(c) - k.center);
+        float rf = float(r);
+        if (E(rf) < r) rf = std::nextafter(rf, std::numeric_limits<float>::infinity());
+        x.radius[l] = rf;
+        for (std::size_t a = 0; a < 3; ++a) x.center[a][l] = c[a], x.normal_sum[a][l] = float(k.normal_sum[a]);
+        for (std::size_t j = 0; j < 9; ++j) x.moment[j][l] = float(k.moment[j]);
+        x.trace[l] = float(k.moment[0] + k.moment[4] + k.moment[8]);
+    }
+    w.center = w.area > 0 ? weighted * (1.0 / w.area) : (lo + hi) * 0.5;
+    for (unsigned l = 0; l < 8; ++l) {
+        if (node.child[l] == wide::empty_child) continue;
+        const Vec3<E> shift = kids[l].center - w.center;
+        for (std::size_t a = 0; a < 3; ++a)
+            for (std::size_t b = 0; b < 3; ++b) w.moment[a * 3 + b] += kids[l].moment[a * 3 + b] + kids[l].normal_sum[a] * shift[b];
+        w.radius = std::max(w.radius, length(shift) + kids[l].radius);
+    }
+    w.radius = std::min(w.radius, box_radius(w.center));
+    return w;
+}
+
+inline std::vector<typename WindingData<float>::WideExpansions> wide_expansions(const WideMeshBvh<WideNode<8>>& tree) {
+    std::vector<typename WindingData<float>::WideExpansions> out(tree.nodes.size());
+    Aabb<float> root;
+    for (unsigned l = 0; l < 8; ++l)
+        if (tree.nodes[0].child[l] != wide::empty_child) root.extend(tree.nodes[0].box(l));
+    (void)wide_expansion(tree, 0, root, out);
+    return out;
 }
 }  // namespace detail
 
@@ -192,6 +299,9 @@ template <class T>
             for (std::size_t j = 0; j < 9; ++j) x.moment[j] = T(w.moment[j]);
         }
     });
+    if constexpr (std::is_same_v<T, float>) {
+        if (!mesh.wide.empty()) out.wide = detail::wide_expansions(mesh.wide);
+    }
     return out;
 }
 
@@ -204,11 +314,85 @@ void check_winding(const MeshBvh<T>& mesh, const WindingData<T>& data, const Win
 }
 }  // namespace detail
 
-// The generalized winding number of `mesh` at p (1 inside, 0 outside a closed outward-oriented mesh).
+#if BOXWOOD_X86
+namespace detail {
+// winding_number over the 8-wide form (AVX-512): a node's eight children tested and, where far, expanded at
+// once in zmm registers of doubles, the binary traversal's expressions lane for lane (from the wide
+// children's own expansions, so the cut differs: the same accuracy, not the same bits); near leaves summed
+// exactly, triangle by triangle, as there. About 50 expansions and 50 opened nodes a query on the bunny's
+// binary tree, one at a time.
+BOXWOOD_TARGET_AVX512 inline float winding_wide_avx512(const WideMeshBvh<WideNode<8>>& tree,
+                                                       const std::vector<typename WindingData<float>::WideExpansions>& x,
+                                                       const Vec3<float>& p, float beta) {
+    using E = double;
+    const Vec3<E> q = widen_vec<E>(p);
+    const __m512d qx = _mm512_set1_pd(q.x), qy = _mm512_set1_pd(q.y), qz = _mm512_set1_pd(q.z);
+    const __m512d beta2 = _mm512_set1_pd(E(beta) * E(beta)), zero = _mm512_setzero_pd(), three = _mm512_set1_pd(3.0);
+    // (The zero-masked conversions with every lane kept: GCC 12's unmasked ones warn under -Wall.)
+    auto load = [](const float* v) BOXWOOD_TARGET_AVX512 { return _mm512_maskz_cvtps_pd(0xFF, _mm256_loadu_ps(v)); };
+    __m512d far_sum = zero;
+    E angles = 0;
+    std::uint32_t stack[8 * (max_tree_depth + 1)];
+    std::size_t size = 0;
+    stack[size++] = 0;  // the root: always an inner node
+    while (size > 0) {
+        const std::uint32_t n = stack[--size];
+        const auto& e = x[n];
+        const __m512d rx = _mm512_sub_pd(load(e.center[0]), qx), ry = _mm512_sub_pd(load(e.center[1]), qy),
+                      rz = _mm512_sub_pd(load(e.center[2]), qz);
+        const __m512d r2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(rx, rx), _mm512_mul_pd(ry, ry)), _mm512_mul_pd(rz, rz));
+        const __m512d radius = load(e.radius);
+        const __mmask8 valid = _mm512_cmp_pd_mask(radius, zero, _CMP_GE_OQ);
+        const __mmask8 far = valid & _mm512_cmp_pd_mask(r2, _mm512_mul_pd(_mm512_mul_pd(beta2, radius), radius), _CMP_GT_OQ);
+        if (far) {
+            const __m512d inv = _mm512_div_pd(_mm512_set1_pd(1.0), _mm512_maskz_sqrt_pd(0xFF, r2));
+            const __m512d inv3 = _mm512_mul_pd(_mm512_mul_pd(inv, inv), inv), inv5 = _mm512_mul_pd(_mm512_mul_pd(inv3, inv), inv);
+            const __m512d r[3] = {rx, ry, rz};
+            const __m512d dn = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(rx, load(e.normal_sum[0])), _mm512_mul_pd(ry, load(e.normal_sum[1]))),
+                                             _mm512_mul_pd(rz, load(e.normal_sum[2])));
+            __m512d rmr = zero;
+            for (int a = 0; a < 3; ++a)
+                for (int b = 0; b < 3; ++b) rmr = _mm512_add_pd(rmr, _mm512_mul_pd(_mm512_mul_pd(r[a], load(e.moment[a * 3 + b])), r[b]));
+            const __m512d term = _mm512_sub_pd(_mm512_add_pd(_mm512_mul_pd(dn, inv3), _mm512_mul_pd(load(e.trace), inv3)),
+                                               _mm512_mul_pd(_mm512_mul_pd(three, rmr), inv5));
+            far_sum = _mm512_mask_add_pd(far_sum, far, far_sum, term);
+        }
+        const WideNode<8>& node = tree.nodes[n];
+        for (unsigned near = unsigned(valid & ~far); near; near &= near - 1) {
+            const std::uint32_t c = node.child[__builtin_ctz(near)];
+            if (!wide::is_leaf(c)) {
+                stack[size++] = c;
+                continue;
+            }
+            for (std::uint32_t b = wide::leaf_first(c), end = b + wide::leaf_count(c); b < end; ++b)
+                for (unsigned l = 0; l < 4; ++l) {
+                    if (tree.blocks[b].prim[l] == invalid_id) continue;
+                    const Triangle<float> t = tree.blocks[b].triangle(l);
+                    angles += solid_angle(widen_vec<E>(t.p0) - q, widen_vec<E>(t.p1) - q, widen_vec<E>(t.p2) - q);
+                }
+        }
+    }
+    alignas(64) E lanes[8];
+    _mm512_store_pd(lanes, far_sum);
+    const E far_total = ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + ((lanes[4] + lanes[5]) + (lanes[6] + lanes[7]));
+    return float((angles + far_total) / (4.0 * std::numbers::pi));
+}
+}  // namespace detail
+#endif
+
+// The generalized winding number of `mesh` at p (1 inside, 0 outside a closed outward-oriented mesh). On a
+// float mesh with a wide form, where the CPU has AVX-512, over the wide form's expansions (WindingData::wide).
+
 template <class T>
 [[nodiscard]] T winding_number(const MeshBvh<T>& mesh, const WindingData<T>& data, const Vec3<T>& p,
                                const WindingConfig<T>& config = {}) {
     detail::check_winding(mesh, data, config);
+#if BOXWOOD_X86
+    if constexpr (std::is_same_v<T, float>) {
+        if (!data.wide.empty() && data.wide.size() == mesh.wide.nodes.size() && resolve(Isa::best) == Isa::avx512)
+            return detail::winding_wide_avx512(mesh.wide, data.wide, p, config.beta);
+    }
+#endif
     using E = double;
     const BinaryBvh<T>& bvh = mesh.bvh;
     if (bvh.nodes.empty()) return T(0);
