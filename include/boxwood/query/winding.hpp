@@ -18,7 +18,9 @@
 // matrix M = sum_t a_t n_t (c_t - c)^T), whose truncation error falls as (r / |q - c|)^3; the order-2 term is not
 // implemented. With beta = 2 the error per expanded node is below about 1/8^2 of its dipole's magnitude, and
 // in practice |w - exact| < 1e-3 on closed meshes (test_winding measures it); beta = inf gives the exact sum.
-// Evaluation accumulates in double for float meshes (the solid angles near a surface need it).
+// Evaluation accumulates in double for float meshes (the solid angles near a surface need it). A float mesh's
+// 8-wide form gets expansions of its own, one per child of each wide node (WindingData::wide), which the AVX-512
+// kernel evaluates eight children at a time; the binary tree's serve double meshes and other CPUs.
 #include <algorithm>
 #include <array>
 #include <cmath>
