@@ -209,98 +209,31 @@ BOXWOOD_TARGET_AVX2 inline unsigned may_beat(const double* estimate, const doubl
     const __m256d reach = _mm256_add_pd(R, _mm256_mul_pd(s, _mm256_add_pd(_mm256_set1_pd(2.0 * std::sqrt(r2)), s)));
     return unsigned(_mm256_movemask_pd(_mm256_or_pd(_mm256_cmp_pd(e, R, _CMP_LE_OQ), _mm256_cmp_pd(e, reach, _CMP_LE_OQ))));
 }
-// Estimates of the four triangles' exact squared distances (the region logic of
-// primitive/point_triangle.hpp in double, four lanes at once, without its error-free refinements) and a
-// slack per lane bounding how far the exact test's answer can lie below the estimate; lanes whose estimate
-// cannot be trusted (thin triangles, where the exact test switches to its boundary form, or NaN) get 0, so
-// they are always tested. The exact test decides every result: the estimate only skips triangles that
-// provably cannot beat the current radius.
-//
-// Error: the estimate and the exact test evaluate the same expressions on the same doubles (the float
-// vertices and their differences are exact in double), differing only in rounding (fused or not, the
-// exact test's recovered product errors, and here the barycentrics through a rounded reciprocal), so they
-// differ by a few ulps of the terms involved. The largest
-// terms are the dot products, |ab| |ap|, which divided by denom = |ab x ac|^2 give the barycentrics: with
-// L the longest edge, the closest point moves by at most about 2^-50 (|p| + |a| + L + L kappa), kappa =
-// |ap|^2 L^2 / denom; the slack is 2^-40 times that, a margin of 2^10.
+// The lanes of doubles that nearest_estimates.inl is written in: four in a ymm register, masks as vectors.
+struct Doubles {
+    using vd = __m256d;
+    using vm = __m256d;
+    BOXWOOD_TARGET_AVX2 static vd set1(double x) { return _mm256_set1_pd(x); }
+    BOXWOOD_TARGET_AVX2 static vd add(vd a, vd b) { return _mm256_add_pd(a, b); }
+    BOXWOOD_TARGET_AVX2 static vd sub(vd a, vd b) { return _mm256_sub_pd(a, b); }
+    BOXWOOD_TARGET_AVX2 static vd mul(vd a, vd b) { return _mm256_mul_pd(a, b); }
+    BOXWOOD_TARGET_AVX2 static vd div(vd a, vd b) { return _mm256_div_pd(a, b); }
+    BOXWOOD_TARGET_AVX2 static vd max(vd a, vd b) { return _mm256_max_pd(a, b); }
+    BOXWOOD_TARGET_AVX2 static vd sqrt(vd a) { return _mm256_sqrt_pd(a); }
+    BOXWOOD_TARGET_AVX2 static vd abs(vd a) { return _mm256_and_pd(a, _mm256_castsi256_pd(_mm256_set1_epi64x(0x7FFFFFFFFFFFFFFF))); }
+    BOXWOOD_TARGET_AVX2 static vm le(vd a, vd b) { return _mm256_cmp_pd(a, b, _CMP_LE_OQ); }
+    BOXWOOD_TARGET_AVX2 static vm gt(vd a, vd b) { return _mm256_cmp_pd(a, b, _CMP_GT_OQ); }
+    BOXWOOD_TARGET_AVX2 static vm ordered(vd a) { return _mm256_cmp_pd(a, a, _CMP_ORD_Q); }
+    BOXWOOD_TARGET_AVX2 static vm both(vm a, vm b) { return _mm256_and_pd(a, b); }
+    BOXWOOD_TARGET_AVX2 static vm either(vm a, vm b) { return _mm256_or_pd(a, b); }
+    BOXWOOD_TARGET_AVX2 static vd blend(vm m, vd a, vd b) { return _mm256_blendv_pd(a, b, m); }  // b where m
+    BOXWOOD_TARGET_AVX2 static void store(double* p, vd a) { _mm256_storeu_pd(p, a); }
+};
+#include "boxwood/traverse/nearest_estimates.inl"
+// The estimates of a block's four triangles (nearest_estimates.inl).
 BOXWOOD_TARGET_AVX2 inline void block_estimates(const TriangleBlock& b, const Point& q, double* d2, double* slack) {
-    auto load = [&](int k, int a) BOXWOOD_TARGET_AVX2 { return _mm256_cvtps_pd(_mm_load_ps(b.p[k][a])); };
-    // The helper lambdas capture by reference (nothing they use) so that they have no conversion to a plain
-    // function pointer, which would lack the target attribute (-Wpsabi without -mavx).
-    auto dot3 = [&](const __m256d* x, const __m256d* y) BOXWOOD_TARGET_AVX2 {
-        return _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(x[0], y[0]), _mm256_mul_pd(x[1], y[1])), _mm256_mul_pd(x[2], y[2]));
-    };
-    const __m256d zero = _mm256_setzero_pd(), one = _mm256_set1_pd(1.0);
-    __m256d A[3], ab[3], ac[3], ap[3], bp[3], cp[3], bc[3];
-    for (int a = 0; a < 3; ++a) {
-        A[a] = load(0, a);
-        const __m256d B = load(1, a), C = load(2, a);
-        ab[a] = _mm256_sub_pd(B, A[a]);
-        ac[a] = _mm256_sub_pd(C, A[a]);
-        bc[a] = _mm256_sub_pd(C, B);
-        ap[a] = _mm256_sub_pd(q.d[a], A[a]);
-        bp[a] = _mm256_sub_pd(q.d[a], B);
-        cp[a] = _mm256_sub_pd(q.d[a], C);
-    }
-    const __m256d d1 = dot3(ab, ap), d2_ = dot3(ac, ap), d3 = dot3(ab, bp), d4 = dot3(ac, bp), d5 = dot3(ab, cp),
-                  d6 = dot3(ac, cp);
-    const __m256d vc = _mm256_sub_pd(_mm256_mul_pd(d1, d4), _mm256_mul_pd(d3, d2_));
-    const __m256d vb = _mm256_sub_pd(_mm256_mul_pd(d5, d2_), _mm256_mul_pd(d1, d6));
-    const __m256d va = _mm256_sub_pd(_mm256_mul_pd(d3, d6), _mm256_mul_pd(d5, d4));
-    auto le = [&](__m256d x, __m256d y) BOXWOOD_TARGET_AVX2 { return _mm256_cmp_pd(x, y, _CMP_LE_OQ); };
-    auto gt = [&](__m256d x, __m256d y) BOXWOOD_TARGET_AVX2 { return _mm256_cmp_pd(x, y, _CMP_GT_OQ); };
-    auto both = [&](__m256d x, __m256d y) BOXWOOD_TARGET_AVX2 { return _mm256_and_pd(x, y); };
-    // Regions in the exact test's order of priority: A, B, AB, C, AC, BC, then the face.
-    const __m256d in_a = both(le(d1, zero), le(d2_, zero));
-    const __m256d in_b = both(le(zero, d3), le(d4, d3));
-    const __m256d ab_len = _mm256_sub_pd(d1, d3);
-    const __m256d in_ab = both(both(le(vc, zero), le(zero, d1)), both(le(d3, zero), gt(ab_len, zero)));
-    const __m256d in_c = both(le(zero, d6), le(d5, d6));
-    const __m256d ac_len = _mm256_sub_pd(d2_, d6);
-    const __m256d in_ac = both(both(le(vb, zero), le(zero, d2_)), both(le(d6, zero), gt(ac_len, zero)));
-    const __m256d e1 = _mm256_sub_pd(d4, d3), e2 = _mm256_sub_pd(d5, d6), bc_len = _mm256_add_pd(e1, e2);
-    const __m256d in_bc = both(both(le(va, zero), le(zero, e1)), both(le(zero, e2), gt(bc_len, zero)));
-    const __m256d denom = _mm256_add_pd(_mm256_add_pd(va, vb), vc);
-    // Two divisions per lane, not six: the face's barycentrics through one reciprocal, and one edge
-    // parameter with its numerator and length picked by region (AB over AC over BC, the order below).
-    const __m256d inv = _mm256_div_pd(one, denom);
-    __m256d u = _mm256_mul_pd(vb, inv), v = _mm256_mul_pd(vc, inv);
-    const __m256d edge_num = _mm256_blendv_pd(_mm256_blendv_pd(e1, d2_, in_ac), d1, in_ab);
-    const __m256d edge_len = _mm256_blendv_pd(_mm256_blendv_pd(bc_len, ac_len, in_ac), ab_len, in_ab);
-    const __m256d s_edge = _mm256_div_pd(edge_num, edge_len);
-    u = _mm256_blendv_pd(u, _mm256_sub_pd(one, s_edge), in_bc);
-    v = _mm256_blendv_pd(v, s_edge, in_bc);
-    u = _mm256_blendv_pd(u, zero, in_ac);
-    v = _mm256_blendv_pd(v, s_edge, in_ac);
-    u = _mm256_blendv_pd(u, zero, in_c);
-    v = _mm256_blendv_pd(v, one, in_c);
-    u = _mm256_blendv_pd(u, s_edge, in_ab);
-    v = _mm256_blendv_pd(v, zero, in_ab);
-    u = _mm256_blendv_pd(u, one, in_b);
-    v = _mm256_blendv_pd(v, zero, in_b);
-    u = _mm256_blendv_pd(u, zero, in_a);
-    v = _mm256_blendv_pd(v, zero, in_a);
-    __m256d diff[3];
-    for (int a = 0; a < 3; ++a)
-        diff[a] = _mm256_sub_pd(q.d[a], _mm256_add_pd(_mm256_add_pd(A[a], _mm256_mul_pd(ab[a], u)), _mm256_mul_pd(ac[a], v)));
-    __m256d est = dot3(diff, diff);
-    // Thin triangles in the face region (where the exact test may take its boundary form) and NaN: test.
-    const __m256d l2 = _mm256_max_pd(dot3(ab, ab), _mm256_max_pd(dot3(ac, ac), dot3(bc, bc)));
-    const __m256d not_face = _mm256_or_pd(_mm256_or_pd(_mm256_or_pd(in_a, in_b), _mm256_or_pd(in_ab, in_c)),
-                                          _mm256_or_pd(in_ac, in_bc));
-    const __m256d thick = gt(denom, _mm256_mul_pd(_mm256_set1_pd(0x1p-30), _mm256_mul_pd(l2, l2)));
-    const __m256d trusted = _mm256_and_pd(_mm256_or_pd(not_face, thick), _mm256_cmp_pd(est, est, _CMP_ORD_Q));
-    est = _mm256_blendv_pd(zero, est, trusted);
-    // The slack (see above); kappa only where denom > 0 (elsewhere the lane is tested anyway).
-    const __m256d abs_mask = _mm256_castsi256_pd(_mm256_set1_epi64x(0x7FFFFFFFFFFFFFFF));
-    auto amax = [&](const __m256d* x) BOXWOOD_TARGET_AVX2 {
-        return _mm256_max_pd(_mm256_and_pd(x[0], abs_mask), _mm256_max_pd(_mm256_and_pd(x[1], abs_mask), _mm256_and_pd(x[2], abs_mask)));
-    };
-    const __m256d L = _mm256_sqrt_pd(l2);
-    const __m256d kappa = _mm256_blendv_pd(zero, _mm256_mul_pd(_mm256_mul_pd(dot3(ap, ap), l2), inv), thick);
-    const __m256d scale = _mm256_add_pd(_mm256_add_pd(q.magnitude, amax(A)), _mm256_mul_pd(L, _mm256_add_pd(one, kappa)));
-    _mm256_storeu_pd(d2, est);
-    _mm256_storeu_pd(slack, _mm256_mul_pd(_mm256_set1_pd(0x1p-40), scale));
+    triangle_estimates([&](int k, int a) BOXWOOD_TARGET_AVX2 { return _mm256_cvtps_pd(_mm_load_ps(b.p[k][a])); }, q.d,
+                       q.magnitude, d2, slack);
 }
 #include "boxwood/traverse/nearest_wide_kernel.inl"
 #undef BOXWOOD_NEAREST_TARGET
@@ -354,80 +287,33 @@ BOXWOOD_TARGET_AVX512 inline unsigned pair_may_beat(const double* estimate, cons
     const __m512d reach = _mm512_add_pd(R, _mm512_mul_pd(s, _mm512_add_pd(_mm512_set1_pd(2.0 * std::sqrt(r2)), s)));
     return unsigned(_mm512_cmp_pd_mask(e, R, _CMP_LE_OQ) | _mm512_cmp_pd_mask(e, reach, _CMP_LE_OQ));
 }
-// block_estimates (see there: the expressions, the regions' order, the trusted lanes and the slack) over the
-// eight triangles of a and b.
+// nearest_estimates.inl's lanes: eight doubles in a zmm register, masks in mask registers. (Conversions, maxima
+// and square roots in their zero-masked forms with every lane kept: GCC 12's unmasked ones start from an
+// undefined register and warn under -Wall.)
+struct Doubles {
+    using vd = __m512d;
+    using vm = __mmask8;
+    BOXWOOD_TARGET_AVX512 static vd set1(double x) { return _mm512_set1_pd(x); }
+    BOXWOOD_TARGET_AVX512 static vd add(vd a, vd b) { return _mm512_add_pd(a, b); }
+    BOXWOOD_TARGET_AVX512 static vd sub(vd a, vd b) { return _mm512_sub_pd(a, b); }
+    BOXWOOD_TARGET_AVX512 static vd mul(vd a, vd b) { return _mm512_mul_pd(a, b); }
+    BOXWOOD_TARGET_AVX512 static vd div(vd a, vd b) { return _mm512_div_pd(a, b); }
+    BOXWOOD_TARGET_AVX512 static vd max(vd a, vd b) { return _mm512_maskz_max_pd(0xFF, a, b); }
+    BOXWOOD_TARGET_AVX512 static vd sqrt(vd a) { return _mm512_maskz_sqrt_pd(0xFF, a); }
+    BOXWOOD_TARGET_AVX512 static vd abs(vd a) { return _mm512_abs_pd(a); }
+    BOXWOOD_TARGET_AVX512 static vm le(vd a, vd b) { return _mm512_cmp_pd_mask(a, b, _CMP_LE_OQ); }
+    BOXWOOD_TARGET_AVX512 static vm gt(vd a, vd b) { return _mm512_cmp_pd_mask(a, b, _CMP_GT_OQ); }
+    BOXWOOD_TARGET_AVX512 static vm ordered(vd a) { return _mm512_cmp_pd_mask(a, a, _CMP_ORD_Q); }
+    static vm both(vm a, vm b) { return vm(a & b); }
+    static vm either(vm a, vm b) { return vm(a | b); }
+    BOXWOOD_TARGET_AVX512 static vd blend(vm m, vd a, vd b) { return _mm512_mask_blend_pd(m, a, b); }  // b where m
+    BOXWOOD_TARGET_AVX512 static void store(double* p, vd a) { _mm512_storeu_pd(p, a); }
+};
+#include "boxwood/traverse/nearest_estimates.inl"
+// block_estimates over the eight triangles of a (lanes 0-3) and b (4-7).
 BOXWOOD_TARGET_AVX512 inline void pair_estimates(const TriangleBlock& ta, const TriangleBlock& tb, const Point& q, double* d2, double* slack) {
-    // (Conversions, maxima and square roots in their zero-masked forms with every lane kept: GCC 12's unmasked
-    // ones start from an undefined register and warn under -Wall.)
-    auto load = [&](int k, int a) BOXWOOD_TARGET_AVX512 { return _mm512_maskz_cvtps_pd(0xFF, pair_row(ta, tb, k, a)); };
-    auto dot3 = [&](const __m512d* x, const __m512d* y) BOXWOOD_TARGET_AVX512 {
-        return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(x[0], y[0]), _mm512_mul_pd(x[1], y[1])), _mm512_mul_pd(x[2], y[2]));
-    };
-    const __m512d zero = _mm512_setzero_pd(), one = _mm512_set1_pd(1.0);
-    __m512d A[3], ab[3], ac[3], ap[3], bp[3], cp[3], bc[3];
-    for (int a = 0; a < 3; ++a) {
-        A[a] = load(0, a);
-        const __m512d B = load(1, a), C = load(2, a);
-        ab[a] = _mm512_sub_pd(B, A[a]);
-        ac[a] = _mm512_sub_pd(C, A[a]);
-        bc[a] = _mm512_sub_pd(C, B);
-        ap[a] = _mm512_sub_pd(q.d8[a], A[a]);
-        bp[a] = _mm512_sub_pd(q.d8[a], B);
-        cp[a] = _mm512_sub_pd(q.d8[a], C);
-    }
-    const __m512d d1 = dot3(ab, ap), d2_ = dot3(ac, ap), d3 = dot3(ab, bp), d4 = dot3(ac, bp), d5 = dot3(ab, cp),
-                  d6 = dot3(ac, cp);
-    const __m512d vc = _mm512_sub_pd(_mm512_mul_pd(d1, d4), _mm512_mul_pd(d3, d2_));
-    const __m512d vb = _mm512_sub_pd(_mm512_mul_pd(d5, d2_), _mm512_mul_pd(d1, d6));
-    const __m512d va = _mm512_sub_pd(_mm512_mul_pd(d3, d6), _mm512_mul_pd(d5, d4));
-    auto le = [&](__m512d x, __m512d y) BOXWOOD_TARGET_AVX512 { return _mm512_cmp_pd_mask(x, y, _CMP_LE_OQ); };
-    auto gt = [&](__m512d x, __m512d y) BOXWOOD_TARGET_AVX512 { return _mm512_cmp_pd_mask(x, y, _CMP_GT_OQ); };
-    // Regions in the exact test's order of priority: A, B, AB, C, AC, BC, then the face.
-    const __mmask8 in_a = le(d1, zero) & le(d2_, zero);
-    const __mmask8 in_b = le(zero, d3) & le(d4, d3);
-    const __m512d ab_len = _mm512_sub_pd(d1, d3);
-    const __mmask8 in_ab = le(vc, zero) & le(zero, d1) & le(d3, zero) & gt(ab_len, zero);
-    const __mmask8 in_c = le(zero, d6) & le(d5, d6);
-    const __m512d ac_len = _mm512_sub_pd(d2_, d6);
-    const __mmask8 in_ac = le(vb, zero) & le(zero, d2_) & le(d6, zero) & gt(ac_len, zero);
-    const __m512d e1 = _mm512_sub_pd(d4, d3), e2 = _mm512_sub_pd(d5, d6), bc_len = _mm512_add_pd(e1, e2);
-    const __mmask8 in_bc = le(va, zero) & le(zero, e1) & le(zero, e2) & gt(bc_len, zero);
-    const __m512d denom = _mm512_add_pd(_mm512_add_pd(va, vb), vc);
-    const __m512d inv = _mm512_div_pd(one, denom);
-    __m512d u = _mm512_mul_pd(vb, inv), v = _mm512_mul_pd(vc, inv);
-    const __m512d edge_num = _mm512_mask_blend_pd(in_ab, _mm512_mask_blend_pd(in_ac, e1, d2_), d1);
-    const __m512d edge_len = _mm512_mask_blend_pd(in_ab, _mm512_mask_blend_pd(in_ac, bc_len, ac_len), ab_len);
-    const __m512d s_edge = _mm512_div_pd(edge_num, edge_len);
-    u = _mm512_mask_blend_pd(in_bc, u, _mm512_sub_pd(one, s_edge));
-    v = _mm512_mask_blend_pd(in_bc, v, s_edge);
-    u = _mm512_mask_blend_pd(in_ac, u, zero);
-    v = _mm512_mask_blend_pd(in_ac, v, s_edge);
-    u = _mm512_mask_blend_pd(in_c, u, zero);
-    v = _mm512_mask_blend_pd(in_c, v, one);
-    u = _mm512_mask_blend_pd(in_ab, u, s_edge);
-    v = _mm512_mask_blend_pd(in_ab, v, zero);
-    u = _mm512_mask_blend_pd(in_b, u, one);
-    v = _mm512_mask_blend_pd(in_b, v, zero);
-    u = _mm512_mask_blend_pd(in_a, u, zero);
-    v = _mm512_mask_blend_pd(in_a, v, zero);
-    __m512d diff[3];
-    for (int a = 0; a < 3; ++a)
-        diff[a] = _mm512_sub_pd(q.d8[a], _mm512_add_pd(_mm512_add_pd(A[a], _mm512_mul_pd(ab[a], u)), _mm512_mul_pd(ac[a], v)));
-    __m512d est = dot3(diff, diff);
-    // Thin triangles in the face region (where the exact test may take its boundary form) and NaN: test.
-    const __m512d l2 = _mm512_maskz_max_pd(0xFF, dot3(ab, ab), _mm512_maskz_max_pd(0xFF, dot3(ac, ac), dot3(bc, bc)));
-    const __mmask8 not_face = in_a | in_b | in_ab | in_c | in_ac | in_bc;
-    const __mmask8 thick = gt(denom, _mm512_mul_pd(_mm512_set1_pd(0x1p-30), _mm512_mul_pd(l2, l2)));
-    const __mmask8 trusted = (not_face | thick) & _mm512_cmp_pd_mask(est, est, _CMP_ORD_Q);
-    est = _mm512_mask_blend_pd(trusted, zero, est);
-    auto amax = [&](const __m512d* x) BOXWOOD_TARGET_AVX512 {
-        return _mm512_maskz_max_pd(0xFF, _mm512_abs_pd(x[0]), _mm512_maskz_max_pd(0xFF, _mm512_abs_pd(x[1]), _mm512_abs_pd(x[2])));
-    };
-    const __m512d L = _mm512_maskz_sqrt_pd(0xFF, l2);
-    const __m512d kappa = _mm512_mask_blend_pd(thick, zero, _mm512_mul_pd(_mm512_mul_pd(dot3(ap, ap), l2), inv));
-    const __m512d scale = _mm512_add_pd(_mm512_add_pd(q.magnitude8, amax(A)), _mm512_mul_pd(L, _mm512_add_pd(one, kappa)));
-    _mm512_store_pd(d2, est);
-    _mm512_store_pd(slack, _mm512_mul_pd(_mm512_set1_pd(0x1p-40), scale));
+    triangle_estimates([&](int k, int a) BOXWOOD_TARGET_AVX512 { return _mm512_maskz_cvtps_pd(0xFF, pair_row(ta, tb, k, a)); },
+                       q.d8, q.magnitude8, d2, slack);
 }
 #include "boxwood/traverse/nearest_wide_kernel.inl"
 #undef BOXWOOD_NEAREST_PAIRS
