@@ -123,7 +123,7 @@ public:
     [[nodiscard]] MeshDistance<T> run(const MeshDistanceConfig& config, ThreadPool* pool) {
         if (a_.bvh.empty() || b_.bvh.empty()) return {};
         Task first(a_, b_);
-        // Root boxes that overlap: the meshes may touch, and one thread's smaller-pairs-first search usually
+        // Root boxes that overlap: the meshes may touch, and one thread's search (contact_order first) usually
         // reaches an intersecting leaf pair within a few hundred pairs. With a pool that search comes first,
         // within a budget: where it finds a contact the answer is 0 and no task is started (two armadillos
         // touching, 2 threads: 45.6 -> 14 us by this alone); elsewhere it leaves its best distance
@@ -463,7 +463,7 @@ private:
     // pruning depends on how close that frame is to the final pair's direction (on two bunnies 0.8 diagonal
     // apart: 1246 node pairs popped from the first descent's frame, 429 from the final pair's).
     // Skipped on one thread when the root boxes overlap: the meshes may touch, and the search's
-    // smaller-pairs-first order reaches an intersecting leaf pair with no bound to start from, while the
+    // order among overlapping pairs (then smaller pairs first; now contact_order) reaches an intersecting leaf pair with no bound, while the
     // descents' leaf pairs set a view frame that every later pair pays for. On a 0.5 rad rotated copy
     // shifted by 0 / 0.05 of the diagonal: armadillo 25.8 -> 16.0 / 23.2 -> 16.9 us, bunny 25.0 -> 14.9 /
     // 26.7 -> 19.5 us; b scaled by 0.5 or 0.3 inside a: 1.3-2.6x faster where they touch, the same where
