@@ -462,9 +462,9 @@ private:
     // view frame of the best pair so far, and the frame then turns to the pair it finds. The search's
     // pruning depends on how close that frame is to the final pair's direction (on two bunnies 0.8 diagonal
     // apart: 1246 node pairs popped from the first descent's frame, 429 from the final pair's).
-    // Skipped on one thread when the root boxes overlap: the meshes may touch, and the search's
-    // order among overlapping pairs (then smaller pairs first; now contact_order) reaches an intersecting leaf pair with no bound, while the
-    // descents' leaf pairs set a view frame that every later pair pays for. On a 0.5 rad rotated copy
+    // Skipped on one thread when the root boxes overlap: the meshes may touch, and the search's order among
+    // overlapping pairs (then smaller pairs first; now contact_order) reaches an intersecting leaf pair with no
+    // bound to start from, while the descents' leaf pairs set a view frame that every later pair pays for. On a 0.5 rad rotated copy
     // shifted by 0 / 0.05 of the diagonal: armadillo 25.8 -> 16.0 / 23.2 -> 16.9 us, bunny 25.0 -> 14.9 /
     // 26.7 -> 19.5 us; b scaled by 0.5 or 0.3 inside a: 1.3-2.6x faster where they touch, the same where
     // they do not, but for one near miss (bunny, scale 0.5, shift 0.5: 426 -> 615 us). Not with a pool: its
