@@ -107,12 +107,16 @@ private:
 // smaller pairs among those, hold an intersecting triangle pair more often, so opening them first dives to
 // a contact (mesh_distance's search where the meshes touch, and collide's first_contact). Points (size 0)
 // first; NaN (infinite areas) orders as 0.
+// The half area of the box two boxes have in common (0 where they do not overlap).
+template <class T>
+[[nodiscard]] T overlap_half_area(const Aabb<T>& a, const Aabb<T>& b) {
+    const Vec3<T> e = max(min(a.hi, b.hi) - max(a.lo, b.lo), Vec3<T>(T(0)));
+    return e.x * e.y + e.y * e.z + e.z * e.x;
+}
 template <class T>
 [[nodiscard]] T contact_order(const Aabb<T>& a, const Aabb<T>& b, T size) {
     if (!(size > T(0))) return -std::numeric_limits<T>::infinity();
-    const Vec3<T> e = max(min(a.hi, b.hi) - max(a.lo, b.lo), Vec3<T>(T(0)));
-    const T overlap = e.x * e.y + e.y * e.z + e.z * e.x;
-    const T order = -overlap / (size * std::sqrt(std::sqrt(size)));
+    const T order = -overlap_half_area(a, b) / (size * std::sqrt(std::sqrt(size)));
     return order == order ? order : T(0);
 }
 
@@ -217,30 +221,28 @@ private:
             return;
         }
         const bool open_a = placed_.open_first(na, nb);
-        if (config_.stop == CollideStop::first_contact) {
-            // The child pair more likely to hold a contact pushed last, so opened first: the larger overlap of
-            // its boxes (half area of their common box) against their size (half areas summed), compared
-            // without a division. On 81 touching placements of seven shared meshes against a rotated copy (as
-            // in mesh_distance's contact_order, whose exponent 1.25 is slower here), 1 thread: 6.5 -> 3.5 us
-            // geometric mean, most 3.0 -> 0.15 ms; where the boxes overlap and nothing touches, 2.1 -> 2.5 us.
-            Pair kids[2];
-            T overlap[2], size[2];
-            int n = 0;
-            for (std::uint32_t k = 0; k < 2; ++k) {
-                const Pair c = open_a ? Pair{na.index + k, j} : Pair{i, nb.index + k};
-                const Aabb<T> ba = a_.bvh.nodes[c.first].bounds(), bb = placed_.box(c.second);
-                if (!may_touch(c.first, c.second, ba, bb)) continue;
-                const Vec3<T> e = max(min(ba.hi, bb.hi) - max(ba.lo, bb.lo), Vec3<T>(T(0)));
-                kids[n] = c, overlap[n] = e.x * e.y + e.y * e.z + e.z * e.x, size[n++] = ba.half_area() + bb.half_area();
-            }
-            if (n == 2 && overlap[0] * size[1] > overlap[1] * size[0]) std::swap(kids[0], kids[1]);
-            for (int k = 0; k < n; ++k) push(kids[k]);
-            return;
-        }
+        // The side not opened is boxed once for both children (b's: a transform of its box).
+        const Aabb<T> kept = open_a ? placed_.box(j) : na.bounds();
+        Pair kids[2];
+        Aabb<T> box_a[2], box_b[2];
+        int n = 0;
         for (std::uint32_t k = 0; k < 2; ++k) {
             const Pair c = open_a ? Pair{na.index + k, j} : Pair{i, nb.index + k};
-            if (may_touch(c.first, c.second)) push(c);
+            box_a[n] = open_a ? a_.bvh.nodes[c.first].bounds() : kept;
+            box_b[n] = open_a ? kept : placed_.box(c.second);
+            if (may_touch(c.first, c.second, box_a[n], box_b[n])) kids[n++] = c;
         }
+        // first_contact: the child pair more likely to hold a contact pushed last, so opened first: the larger
+        // overlap of its boxes (overlap_half_area) against their size (half areas summed), compared without a
+        // division. On 81 touching placements of seven shared meshes against a rotated copy (as in
+        // mesh_distance's contact_order, whose exponent 1.25 is slower here), 1 thread: 6.5 -> 3.5 us geometric
+        // mean, most 3.0 -> 0.15 ms; where the boxes overlap and nothing touches, 2.1 -> 2.5 us.
+        if (n == 2 && config_.stop == CollideStop::first_contact) {
+            const T size0 = box_a[0].half_area() + box_b[0].half_area(), size1 = box_a[1].half_area() + box_b[1].half_area();
+            if (overlap_half_area(box_a[0], box_b[0]) * size1 > overlap_half_area(box_a[1], box_b[1]) * size0)
+                std::swap(kids[0], kids[1]);
+        }
+        for (int k = 0; k < n; ++k) push(kids[k]);
     }
 
     // Whether two slots' triangles share a vertex. (Two references to one triangle, which a tree with spatial

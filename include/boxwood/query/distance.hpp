@@ -128,12 +128,13 @@ public:
         // within a budget: where it finds a contact the answer is 0 and no task is started (two armadillos
         // touching, 2 threads: 45.6 -> 14 us by this alone); elsewhere it leaves its best distance
         // as the pooled search's first bound. On one thread it is the whole search (see descend).
-        if (pool && entry(0, 0, nullptr).bound == T(0)) {
-            search(entry(0, 0, nullptr), first, touch_budget);
+        const Entry root = entry(0, 0, nullptr);
+        if (pool && root.bound == T(0)) {
+            search(root, first, touch_budget);
             if (best_d2_.load(std::memory_order_relaxed) == T(0)) return result();
         }
         descend(first, pool != nullptr);
-        std::vector<Entry> frontier{entry(0, 0, nullptr)};
+        std::vector<Entry> frontier{root};
         const std::size_t target = pool ? pool->size() * config.task_pairs_per_thread : 0;
         while (frontier.size() < target) {
             std::vector<Entry> next;

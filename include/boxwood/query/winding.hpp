@@ -110,59 +110,98 @@ std::vector<std::uint32_t> preorder(const BinaryBvh<T>& bvh) {
 
 namespace detail {
 // An expansion in double while it is built: centre, area-weighted normal sum, total area (the weight for
-// re-centring), radius and first moment, as build_winding_data's.
+// re-centring), radius and first moment.
 struct WindingWork {
     Vec3<double> center, normal_sum;
     double radius = 0, area = 0;
     std::array<double, 9> moment{};
 };
 
-// The expansions of the wide form's children, bottom-up from its blocks (the same sums as the binary
-// tree's: a leaf's from its triangles, an inner child's from its children re-centred, the radius capped by
-// the distance to the child's box corners). Returns the expansion of the subtree under `word`.
+// The expansion of the triangles each(f) hands to f(p0, p1, p2) (in double): about their area-weighted centroid
+// (`fallback` where they have no area), the radius reaching every vertex.
+template <class Each>
+[[nodiscard]] WindingWork triangles_expansion(Each&& each, const Vec3<double>& fallback) {
+    using E = double;
+    WindingWork w;
+    Vec3<E> weighted{};
+    each([&](const Vec3<E>& p0, const Vec3<E>& p1, const Vec3<E>& p2) {
+        const Vec3<E> an = cross(p1 - p0, p2 - p0) * 0.5;
+        const E a = length(an);
+        w.normal_sum = w.normal_sum + an;
+        w.area += a;
+        weighted = weighted + (p0 + p1 + p2) * (a / 3.0);
+    });
+    w.center = w.area > 0 ? weighted * (1.0 / w.area) : fallback;
+    each([&](const Vec3<E>& p0, const Vec3<E>& p1, const Vec3<E>& p2) {
+        w.radius = std::max({w.radius, length(p0 - w.center), length(p1 - w.center), length(p2 - w.center)});
+        const Vec3<E> an = cross(p1 - p0, p2 - p0) * 0.5;
+        const Vec3<E> d = (p0 + p1 + p2) * (1.0 / 3.0) - w.center;
+        for (std::size_t x = 0; x < 3; ++x)
+            for (std::size_t y = 0; y < 3; ++y) w.moment[x * 3 + y] += an[x] * d[y];
+    });
+    return w;
+}
+
+// The expansion of a node from its children's (`count` of them), re-centred: M_parent = sum_child M_child +
+// N_child (c_child - c_parent)^T; the radius capped by the distance from the centre to the corners of the
+// node's box [lo, hi] (whose centre is the fallback where the children have no area).
+[[nodiscard]] inline WindingWork combined_expansion(const WindingWork* const* kids, std::size_t count, const Vec3<double>& lo,
+                                                    const Vec3<double>& hi) {
+    WindingWork w;
+    Vec3<double> weighted{};
+    for (std::size_t k = 0; k < count; ++k) {
+        w.area += kids[k]->area;
+        w.normal_sum = w.normal_sum + kids[k]->normal_sum;
+        weighted = weighted + kids[k]->center * kids[k]->area;
+    }
+    w.center = w.area > 0 ? weighted * (1.0 / w.area) : (lo + hi) * 0.5;
+    for (std::size_t k = 0; k < count; ++k) {
+        const WindingWork& c = *kids[k];
+        const Vec3<double> shift = c.center - w.center;
+        for (std::size_t x = 0; x < 3; ++x)
+            for (std::size_t y = 0; y < 3; ++y) w.moment[x * 3 + y] += c.moment[x * 3 + y] + c.normal_sum[x] * shift[y];
+        w.radius = std::max(w.radius, length(shift) + c.radius);
+    }
+    w.radius = std::min(w.radius, length(max(hi - w.center, w.center - lo)));
+    return w;
+}
+
+// The expansion stored in T. Rounding the centre to T moves it; the radius grows by that much (and rounds up)
+// so it stays a bound.
+template <class T>
+[[nodiscard]] typename WindingData<T>::Expansion rounded_expansion(const WindingWork& w) {
+    typename WindingData<T>::Expansion x;
+    x.center = {T(w.center.x), T(w.center.y), T(w.center.z)};
+    const double r = w.radius + length(widen_vec<double>(x.center) - w.center);
+    x.radius = T(r);
+    if (double(x.radius) < r) x.radius = std::nextafter(x.radius, std::numeric_limits<T>::infinity());
+    x.normal_sum = {T(w.normal_sum.x), T(w.normal_sum.y), T(w.normal_sum.z)};
+    for (std::size_t j = 0; j < 9; ++j) x.moment[j] = T(w.moment[j]);
+    return x;
+}
+
+// The expansions of the wide form's children, bottom-up from its blocks, as the binary tree's from its leaves;
+// writes node `word`'s lanes into out[word] and returns the expansion of the subtree under `word` (box: its box).
 inline WindingWork wide_expansion(const WideMeshBvh<WideNode<8>>& tree, std::uint32_t word, const Aabb<float>& box,
                                   std::vector<typename WindingData<float>::WideExpansions>& out) {
     using E = double;
-    WindingWork w;
     const Vec3<E> lo = widen_vec<E>(box.lo), hi = widen_vec<E>(box.hi);
-    auto box_radius = [&](const Vec3<E>& c) { return length(max(hi - c, c - lo)); };
     if (wide::is_leaf(word)) {
-        auto each = [&](auto&& f) {
-            for (std::uint32_t b = wide::leaf_first(word), e = b + wide::leaf_count(word); b < e; ++b)
-                for (unsigned l = 0; l < 4; ++l)
-                    if (tree.blocks[b].prim[l] != invalid_id) {
-                        const Triangle<float> t = tree.blocks[b].triangle(l);
-                        f(widen_vec<E>(t.p0), widen_vec<E>(t.p1), widen_vec<E>(t.p2));
-                    }
-        };
-        Vec3<E> weighted{};
-        each([&](const Vec3<E>& p0, const Vec3<E>& p1, const Vec3<E>& p2) {
-            const Vec3<E> an = cross(p1 - p0, p2 - p0) * 0.5;
-            const E a = length(an);
-            w.normal_sum = w.normal_sum + an;
-            w.area += a;
-            weighted = weighted + (p0 + p1 + p2) * (a / 3.0);
-        });
-        w.center = w.area > 0 ? weighted * (1.0 / w.area) : (lo + hi) * 0.5;
-        each([&](const Vec3<E>& p0, const Vec3<E>& p1, const Vec3<E>& p2) {
-            w.radius = std::max({w.radius, length(p0 - w.center), length(p1 - w.center), length(p2 - w.center)});
-            const Vec3<E> an = cross(p1 - p0, p2 - p0) * 0.5;
-            const Vec3<E> d = (p0 + p1 + p2) * (1.0 / 3.0) - w.center;
-            for (std::size_t x = 0; x < 3; ++x)
-                for (std::size_t y = 0; y < 3; ++y) w.moment[x * 3 + y] += an[x] * d[y];
-        });
-        return w;
+        return triangles_expansion(
+            [&](auto&& f) {
+                for (std::uint32_t b = wide::leaf_first(word), e = b + wide::leaf_count(word); b < e; ++b)
+                    for (unsigned l = 0; l < 4; ++l)
+                        if (tree.blocks[b].prim[l] != invalid_id) {
+                            const Triangle<float> t = tree.blocks[b].triangle(l);
+                            f(widen_vec<E>(t.p0), widen_vec<E>(t.p1), widen_vec<E>(t.p2));
+                        }
+            },
+            (lo + hi) * 0.5);
     }
     const WideNode<8>& node = tree.nodes[word];
     WindingWork kids[8];
-    Vec3<E> weighted{};
-    for (unsigned l = 0; l < 8; ++l) {
-        if (node.child[l] == wide::empty_child) continue;
-        kids[l] = wide_expansion(tree, node.child[l], node.box(l), out);
-        w.area += kids[l].area;
-        w.normal_sum = w.normal_sum + kids[l].normal_sum;
-        weighted = weighted + kids[l].center * kids[l].area;
-    }
+    const WindingWork* present[8];
+    std::size_t count = 0;
     auto& x = out[word];
     for (unsigned l = 0; l < 8; ++l) {
         x.radius[l] = -1.0f;
@@ -170,27 +209,15 @@ inline WindingWork wide_expansion(const WideMeshBvh<WideNode<8>>& tree, std::uin
         for (std::size_t j = 0; j < 9; ++j) x.moment[j][l] = 0.0f;
         x.trace[l] = 0.0f;
         if (node.child[l] == wide::empty_child) continue;
-        const WindingWork& k = kids[l];
-        const Vec3<float> c{float(k.center.x), float(k.center.y), float(k.center.z)};
-        // Rounding the centre to float moves it; the radius grows by that much so it stays a bound.
-        const E r = k.radius + length(widen_vec<E>(c) - k.center);
-        float rf = float(r);
-        if (E(rf) < r) rf = std::nextafter(rf, std::numeric_limits<float>::infinity());
-        x.radius[l] = rf;
-        for (std::size_t a = 0; a < 3; ++a) x.center[a][l] = c[a], x.normal_sum[a][l] = float(k.normal_sum[a]);
-        for (std::size_t j = 0; j < 9; ++j) x.moment[j][l] = float(k.moment[j]);
-        x.trace[l] = float(k.moment[0] + k.moment[4] + k.moment[8]);
+        kids[l] = wide_expansion(tree, node.child[l], node.box(l), out);
+        present[count++] = &kids[l];
+        const typename WindingData<float>::Expansion r = rounded_expansion<float>(kids[l]);
+        x.radius[l] = r.radius;
+        for (std::size_t a = 0; a < 3; ++a) x.center[a][l] = r.center[a], x.normal_sum[a][l] = r.normal_sum[a];
+        for (std::size_t j = 0; j < 9; ++j) x.moment[j][l] = r.moment[j];
+        x.trace[l] = float(kids[l].moment[0] + kids[l].moment[4] + kids[l].moment[8]);
     }
-    w.center = w.area > 0 ? weighted * (1.0 / w.area) : (lo + hi) * 0.5;
-    for (unsigned l = 0; l < 8; ++l) {
-        if (node.child[l] == wide::empty_child) continue;
-        const Vec3<E> shift = kids[l].center - w.center;
-        for (std::size_t a = 0; a < 3; ++a)
-            for (std::size_t b = 0; b < 3; ++b) w.moment[a * 3 + b] += kids[l].moment[a * 3 + b] + kids[l].normal_sum[a] * shift[b];
-        w.radius = std::max(w.radius, length(shift) + kids[l].radius);
-    }
-    w.radius = std::min(w.radius, box_radius(w.center));
-    return w;
+    return combined_expansion(present, count, lo, hi);
 }
 
 inline std::vector<typename WindingData<float>::WideExpansions> wide_expansions(const WideMeshBvh<WideNode<8>>& tree) {
@@ -224,82 +251,31 @@ template <class T>
     WindingData<T> out;
     out.expansions.resize(bvh.nodes.size());
     if (bvh.nodes.empty()) return out;
-    // Double-precision working copy per node, plus its total area (the weight for re-centring).
-    struct Work {
-        Vec3<E> center, normal_sum;
-        E radius = 0, area = 0;
-        std::array<E, 9> moment{};
-    };
-    std::vector<Work> work(bvh.nodes.size());
-    auto box_radius = [&](const BinaryNode<T>& n, const Vec3<E>& c) {
-        const Vec3<E> lo = detail::widen_vec<E>(n.lo), hi = detail::widen_vec<E>(n.hi);
-        const Vec3<E> far = max(hi - c, c - lo);
-        return length(far);
-    };
+    // Double-precision working copy per node.
+    std::vector<detail::WindingWork> work(bvh.nodes.size());
     const std::vector<std::uint32_t> order = detail::preorder(bvh);
     parallel_for(pool, 0, order.size(), 1024, [&](std::size_t b, std::size_t e) {
         for (std::size_t k = b; k < e; ++k) {
             const BinaryNode<T>& n = bvh.nodes[order[k]];
             if (!n.is_leaf()) continue;
-            Work& w = work[order[k]];
-            Vec3<E> weighted{};
-            for (std::uint32_t i = n.index; i < n.index + n.prim_count; ++i) {
-                const Triangle<T>& t = mesh.triangles[i];
-                const Vec3<E> p0 = detail::widen_vec<E>(t.p0), p1 = detail::widen_vec<E>(t.p1),
-                              p2 = detail::widen_vec<E>(t.p2);
-                const Vec3<E> an = cross(p1 - p0, p2 - p0) * 0.5;
-                const E a = length(an);
-                w.normal_sum = w.normal_sum + an;
-                w.area += a;
-                weighted = weighted + (p0 + p1 + p2) * (a / 3.0);
-            }
-            w.center = w.area > 0 ? weighted * (1.0 / w.area)
-                                  : (detail::widen_vec<E>(n.lo) + detail::widen_vec<E>(n.hi)) * 0.5;
-            E r = 0;
-            for (std::uint32_t i = n.index; i < n.index + n.prim_count; ++i) {
-                const Triangle<T>& t = mesh.triangles[i];
-                const Vec3<E> p0 = detail::widen_vec<E>(t.p0), p1 = detail::widen_vec<E>(t.p1),
-                              p2 = detail::widen_vec<E>(t.p2);
-                r = std::max({r, length(p0 - w.center), length(p1 - w.center), length(p2 - w.center)});
-                const Vec3<E> an = cross(p1 - p0, p2 - p0) * 0.5;
-                const Vec3<E> d = (p0 + p1 + p2) * (1.0 / 3.0) - w.center;
-                for (std::size_t x = 0; x < 3; ++x)
-                    for (std::size_t y = 0; y < 3; ++y) w.moment[x * 3 + y] += an[x] * d[y];
-            }
-            w.radius = r;
+            work[order[k]] = detail::triangles_expansion(
+                [&](auto&& f) {
+                    for (std::uint32_t i = n.index; i < n.index + n.prim_count; ++i) {
+                        const Triangle<T>& t = mesh.triangles[i];
+                        f(detail::widen_vec<E>(t.p0), detail::widen_vec<E>(t.p1), detail::widen_vec<E>(t.p2));
+                    }
+                },
+                (detail::widen_vec<E>(n.lo) + detail::widen_vec<E>(n.hi)) * 0.5);
         }
     });
     for (std::size_t k = order.size(); k-- > 0;) {
         const BinaryNode<T>& n = bvh.nodes[order[k]];
         if (n.is_leaf()) continue;
-        Work& w = work[order[k]];
-        const Work &l = work[n.index], &r = work[n.index + 1];
-        w.area = l.area + r.area;
-        w.normal_sum = l.normal_sum + r.normal_sum;
-        w.center = w.area > 0 ? (l.center * l.area + r.center * r.area) * (1.0 / w.area)
-                              : (detail::widen_vec<E>(n.lo) + detail::widen_vec<E>(n.hi)) * 0.5;
-        w.radius = 0;
-        for (const Work* c : {&l, &r}) {
-            const Vec3<E> shift = c->center - w.center;
-            for (std::size_t x = 0; x < 3; ++x)
-                for (std::size_t y = 0; y < 3; ++y)
-                    w.moment[x * 3 + y] += c->moment[x * 3 + y] + c->normal_sum[x] * shift[y];
-            w.radius = std::max(w.radius, length(shift) + c->radius);
-        }
-        w.radius = std::min(w.radius, box_radius(n, w.center));
+        const detail::WindingWork* kids[2] = {&work[n.index], &work[n.index + 1]};
+        work[order[k]] = detail::combined_expansion(kids, 2, detail::widen_vec<E>(n.lo), detail::widen_vec<E>(n.hi));
     }
     parallel_for(pool, 0, work.size(), 1 << 14, [&](std::size_t b, std::size_t e) {
-        for (std::size_t i = b; i < e; ++i) {
-            const Work& w = work[i];
-            auto& x = out.expansions[i];
-            x.center = {T(w.center.x), T(w.center.y), T(w.center.z)};
-            // Rounding the centre to T moves it; the radius grows by that much so it stays a bound.
-            const Vec3<E> moved = detail::widen_vec<E>(x.center) - w.center;
-            x.radius = T(w.radius + length(moved));
-            if (E(x.radius) < w.radius + length(moved)) x.radius = std::nextafter(x.radius, std::numeric_limits<T>::infinity());
-            x.normal_sum = {T(w.normal_sum.x), T(w.normal_sum.y), T(w.normal_sum.z)};
-            for (std::size_t j = 0; j < 9; ++j) x.moment[j] = T(w.moment[j]);
-        }
+        for (std::size_t i = b; i < e; ++i) out.expansions[i] = detail::rounded_expansion<T>(work[i]);
     });
     if constexpr (std::is_same_v<T, float>) {
         if (!mesh.wide.empty()) out.wide = detail::wide_expansions(mesh.wide);
