@@ -6,9 +6,11 @@
 #include <random>
 
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <string>
 #include <thread>
+#include <type_traits>
 #include <vector>
 
 #include "boxwood/query/winding.hpp"
@@ -33,31 +35,68 @@ template <class T>
 void check_mesh(const std::vector<Triangle<T>>& tris, std::size_t n, double tol_far, const std::string& name,
                 bool closed) {
     const MeshBvh<T> mesh = build_mesh_bvh<T>(tris);
-    const WindingData<T> data = build_winding_data(mesh);
-    ASSERT_EQ(data.expansions.size(), mesh.bvh.nodes.size());
+    // The forms this CPU's kernel reads, and the binary tree's alone (the binary kernel, whatever the CPU).
+    const WindingData<T> used = build_winding_data(mesh);
+    const WindingData<T> binary = build_winding_data(mesh, nullptr, WindingForms::binary);
+    ASSERT_EQ(binary.expansions.size(), mesh.bvh.nodes.size());
     const auto points = query_points_around<T>(std::span<const Triangle<T>>(tris), n, 41);
-    double worst = 0;
-    for (std::size_t i = 0; i < points.size(); ++i) {
-        if (i % 8 == 4 || i % 8 == 5) continue;  // exactly on the surface: w is undefined there
-        const Vec3<T>& p = points[i];
-        const double exact = double(oracle_winding(std::span<const Triangle<T>>(tris), p));
-        const double full = double(winding_number(mesh, data, p, WindingConfig<T>{std::numeric_limits<T>::infinity()}));
-        EXPECT_NEAR(full, exact, sizeof(T) == 4 ? 1e-5 : 1e-9) << name << " point " << i;
-        // Default beta = 2: the order-1 expansion's error, well below the 1/2 that classification needs.
-        const double fast = double(winding_number(mesh, data, p));
-        worst = std::max(worst, std::abs(fast - exact));
-        EXPECT_NEAR(fast, exact, 0.1) << name << " point " << i;
-        // beta = 8: error falls as beta^-3.
-        const double fine = double(winding_number(mesh, data, p, WindingConfig<T>{T(8)}));
-        EXPECT_NEAR(fine, exact, std::max(tol_far, sizeof(T) == 4 ? 1e-6 : 0.0)) << name << " point " << i;
-        if (closed && std::abs(exact - std::round(exact)) < 1e-3) {
-            EXPECT_TRUE(std::round(exact) == 0 || std::round(exact) == 1) << name << " " << exact;
-            EXPECT_EQ(std::abs(fast) >= 0.5, std::round(exact) == 1) << name << " point " << i;
+    for (const WindingData<T>* data : {&used, &binary}) {
+        const std::string form = name + (data == &used ? " (used)" : " (binary)");
+        double worst = 0;
+        for (std::size_t i = 0; i < points.size(); ++i) {
+            if (i % 8 == 4 || i % 8 == 5) continue;  // exactly on the surface: w is undefined there
+            const Vec3<T>& p = points[i];
+            const double exact = double(oracle_winding(std::span<const Triangle<T>>(tris), p));
+            const double full = double(winding_number(mesh, *data, p, WindingConfig<T>{std::numeric_limits<T>::infinity()}));
+            EXPECT_NEAR(full, exact, sizeof(T) == 4 ? 1e-5 : 1e-9) << form << " point " << i;
+            // Default beta = 2: the order-1 expansion's error, well below the 1/2 that classification needs.
+            const double fast = double(winding_number(mesh, *data, p));
+            worst = std::max(worst, std::abs(fast - exact));
+            EXPECT_NEAR(fast, exact, 0.1) << form << " point " << i;
+            // beta = 8: error falls as beta^-3.
+            const double fine = double(winding_number(mesh, *data, p, WindingConfig<T>{T(8)}));
+            EXPECT_NEAR(fine, exact, std::max(tol_far, sizeof(T) == 4 ? 1e-6 : 0.0)) << form << " point " << i;
+            if (closed && std::abs(exact - std::round(exact)) < 1e-3) {
+                EXPECT_TRUE(std::round(exact) == 0 || std::round(exact) == 1) << form << " " << exact;
+                EXPECT_EQ(std::abs(fast) >= 0.5, std::round(exact) == 1) << form << " point " << i;
+            }
         }
+        ::testing::Test::RecordProperty(form + "_worst_error_beta2", std::to_string(worst));
+        std::printf("%s %s: max |w_fast - w_exact| at beta 2 = %.3g\n", form.c_str(), sizeof(T) == 4 ? "float" : "double",
+                    worst);
     }
-    ::testing::Test::RecordProperty(name + "_worst_error_beta2", std::to_string(worst));
-    std::printf("%s %s: max |w_fast - w_exact| at beta 2 = %.3g\n", name.c_str(), sizeof(T) == 4 ? "float" : "double",
-                worst);
+}
+
+// build_winding_data makes the forms asked for: by default only those this CPU's kernel reads (a float mesh's
+// wide form alone where the CPU has AVX-512), and a mesh's data does not pass for another's.
+TYPED_TEST(WindingTest, BuildsTheFormsAskedFor) {
+    using T = TypeParam;
+    const MeshBvh<T> mesh = build_mesh_bvh<T>(as_scalar<T>(make_sphere(4, {0, 0, 0}, 1).triangles()));
+    const bool wide = std::is_same_v<T, float> && !mesh.wide.empty() && resolve(Isa::best) == Isa::avx512;
+    const WindingData<T> used = build_winding_data(mesh);
+    EXPECT_EQ(used.expansions.size(), wide ? 0 : mesh.bvh.nodes.size());
+    EXPECT_EQ(used.wide.size(), wide ? mesh.wide.nodes.size() : 0);
+    const WindingData<T> binary = build_winding_data(mesh, nullptr, WindingForms::binary);
+    EXPECT_EQ(binary.expansions.size(), mesh.bvh.nodes.size());
+    EXPECT_TRUE(binary.wide.empty());
+    const WindingData<T> both = build_winding_data(mesh, nullptr, WindingForms::both);
+    EXPECT_EQ(both.expansions.size(), mesh.bvh.nodes.size());
+    EXPECT_EQ(both.wide.size(), (std::is_same_v<T, float> ? mesh.wide.nodes.size() : 0));
+    if (wide) {
+        EXPECT_LT(used.bytes(), both.bytes());
+    }
+    // The kernels over either form agree within the approximation at beta 2 (the cuts differ; check_mesh bounds
+    // each against the exact sum), and to rounding at beta = inf.
+    const Vec3<T> p{T(0.3), T(-0.2), T(0.1)}, q{T(3), T(1), T(-2)};
+    for (const Vec3<T>& x : {p, q}) {
+        EXPECT_NEAR(double(winding_number(mesh, used, x)), double(winding_number(mesh, binary, x)), 0.1);
+        const WindingConfig<T> exact{std::numeric_limits<T>::infinity()};
+        EXPECT_NEAR(double(winding_number(mesh, both, x, exact)), double(winding_number(mesh, binary, x, exact)), 1e-6);
+    }
+    // Another mesh's data, in either form, is refused.
+    const MeshBvh<T> other = build_mesh_bvh<T>(as_scalar<T>(make_sphere(3, {0, 0, 0}, 1).triangles()));
+    EXPECT_THROW((void)winding_number(other, used, p), std::invalid_argument);
+    EXPECT_THROW((void)winding_number(other, binary, p), std::invalid_argument);
 }
 
 TYPED_TEST(WindingTest, ClosedSphereIsZeroOrOne) {
@@ -128,13 +167,17 @@ TYPED_TEST(WindingTest, BatchThreadsAndValidation) {
     const auto tris = as_scalar<T>(make_sphere(5, {0, 0, 0}, 1).triangles());
     const MeshBvh<T> mesh = build_mesh_bvh<T>(tris);
     ThreadPool pool(4);
-    const WindingData<T> data = build_winding_data(mesh, &pool);
-    const WindingData<T> serial = build_winding_data(mesh);
+    const WindingData<T> data = build_winding_data(mesh, &pool, WindingForms::both);
+    const WindingData<T> serial = build_winding_data(mesh, nullptr, WindingForms::both);
+    ASSERT_EQ(data.expansions.size(), mesh.bvh.nodes.size());
     ASSERT_EQ(data.expansions.size(), serial.expansions.size());
     for (std::size_t i = 0; i < data.expansions.size(); ++i) {
         EXPECT_TRUE(data.expansions[i].center == serial.expansions[i].center);
         EXPECT_EQ(data.expansions[i].radius, serial.expansions[i].radius);
     }
+    ASSERT_EQ(data.wide.size(), serial.wide.size());
+    for (std::size_t i = 0; i < data.wide.size(); ++i)
+        EXPECT_EQ(std::memcmp(&data.wide[i], &serial.wide[i], sizeof(data.wide[i])), 0) << "wide node " << i;
     const auto points = query_points_around<T>(std::span<const Triangle<T>>(tris), 2000, 44);
     std::vector<T> out(points.size());
     winding_number_batch<T>(mesh, data, points, out, &pool, {0, 32});

@@ -20,7 +20,8 @@
 // in practice |w - exact| < 1e-3 on closed meshes (test_winding measures it); beta = inf gives the exact sum.
 // Evaluation accumulates in double for float meshes (the solid angles near a surface need it). A float mesh's
 // 8-wide form gets expansions of its own, one per child of each wide node (WindingData::wide), which the AVX-512
-// kernel evaluates eight children at a time; the binary tree's serve double meshes and other CPUs.
+// kernel evaluates eight children at a time; the binary tree's serve double meshes and other CPUs. By default
+// only the form this CPU's kernel reads is built (WindingForms).
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -66,6 +67,13 @@ struct WindingData {
     [[nodiscard]] std::size_t bytes() const { return expansions.size() * sizeof(Expansion) + wide.size() * sizeof(WideExpansions); }
 };
 
+// Which expansions build_winding_data makes.
+//  - used (the default): those winding_number reads on this CPU: the wide form's alone for a float mesh with a
+//    wide form where the CPU has AVX-512 (the dragon's: 25 MB instead of 86 MB with both), else the binary tree's.
+//  - binary: the binary tree's alone, so winding_number runs the binary kernel on any CPU.
+//  - both: the two (winding_number reads the wide ones where it can).
+enum class WindingForms { used, binary, both };
+
 // Query-time accuracy of the fast winding number.
 template <class T>
 struct WindingConfig {
@@ -77,6 +85,15 @@ struct WindingConfig {
 namespace detail {
 template <class E, class T>
 constexpr Vec3<E> widen_vec(const Vec3<T>& v) { return {E(v.x), E(v.y), E(v.z)}; }
+
+// Whether this CPU runs the wide winding kernel (winding_wide_avx512).
+[[nodiscard]] inline bool wide_winding_runs() {
+#if BOXWOOD_X86
+    return resolve(Isa::best) == Isa::avx512;
+#else
+    return false;
+#endif
+}
 
 // Signed solid angle of triangle (a, b, c) seen from the origin (vertices relative to the query), in double.
 // Positive when the triangle's normal (by the right-hand rule) points away from the query.
@@ -235,7 +252,8 @@ inline std::vector<typename WindingData<float>::WideExpansions> wide_expansions(
 // Throws std::invalid_argument for a tree that lists a triangle more than once (a spatial-split build):
 // each copy would add its solid angle again.
 template <class T>
-[[nodiscard]] WindingData<T> build_winding_data(const MeshBvh<T>& mesh, ThreadPool* pool = nullptr) {
+[[nodiscard]] WindingData<T> build_winding_data(const MeshBvh<T>& mesh, ThreadPool* pool = nullptr,
+                                                WindingForms forms = WindingForms::used) {
     using E = double;
     const BinaryBvh<T>& bvh = mesh.bvh;
     {
@@ -249,6 +267,12 @@ template <class T>
         }
     }
     WindingData<T> out;
+    if constexpr (std::is_same_v<T, float>) {
+        if (!mesh.wide.empty() && (forms == WindingForms::both || (forms == WindingForms::used && detail::wide_winding_runs()))) {
+            out.wide = detail::wide_expansions(mesh.wide);
+            if (forms == WindingForms::used) return out;
+        }
+    }
     out.expansions.resize(bvh.nodes.size());
     if (bvh.nodes.empty()) return out;
     // Double-precision working copy per node.
@@ -277,17 +301,27 @@ template <class T>
     parallel_for(pool, 0, work.size(), 1 << 14, [&](std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i) out.expansions[i] = detail::rounded_expansion<T>(work[i]);
     });
-    if constexpr (std::is_same_v<T, float>) {
-        if (!mesh.wide.empty()) out.wide = detail::wide_expansions(mesh.wide);
-    }
     return out;
 }
 
 namespace detail {
+// Whether winding_number reads data's wide expansions for this mesh (else the binary tree's).
+template <class T>
+[[nodiscard]] bool reads_wide(const MeshBvh<T>& mesh, const WindingData<T>& data) {
+    if constexpr (std::is_same_v<T, float>)
+        return !data.wide.empty() && data.wide.size() == mesh.wide.nodes.size() && wide_winding_runs();
+    return false;
+}
+
 template <class T>
 void check_winding(const MeshBvh<T>& mesh, const WindingData<T>& data, const WindingConfig<T>& config) {
-    if (data.expansions.size() != mesh.bvh.nodes.size())
+    if (data.expansions.size() != mesh.bvh.nodes.size() && !reads_wide(mesh, data)) {
+        if (data.expansions.empty() && !data.wide.empty())
+            throw std::invalid_argument("winding data holds only the 8-wide form's expansions, and they do not fit "
+                                        "this mesh's wide form on this CPU (build it for this mesh, or with "
+                                        "WindingForms::binary)");
         throw std::invalid_argument("winding data was built for another tree (expansions.size() != nodes.size())");
+    }
     if (!(config.beta > T(0))) throw std::invalid_argument("WindingConfig::beta must be > 0");
 }
 }  // namespace detail
@@ -367,8 +401,7 @@ template <class T>
     detail::check_winding(mesh, data, config);
 #if BOXWOOD_X86
     if constexpr (std::is_same_v<T, float>) {
-        if (!data.wide.empty() && data.wide.size() == mesh.wide.nodes.size() && resolve(Isa::best) == Isa::avx512)
-            return detail::winding_wide_avx512(mesh.wide, data.wide, p, config.beta);
+        if (detail::reads_wide(mesh, data)) return detail::winding_wide_avx512(mesh.wide, data.wide, p, config.beta);
     }
 #endif
     using E = double;
