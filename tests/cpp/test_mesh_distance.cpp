@@ -80,9 +80,15 @@ void check_pair(const std::vector<Triangle<T>>& a, const std::vector<Triangle<T>
         const Triangle<T>& tb = b[got.prim_b];
         EXPECT_TRUE(triangles_intersect(a[got.prim_a], Triangle<T>{m.apply_point(tb.p0), m.apply_point(tb.p1), m.apply_point(tb.p2)}));
     }
-    // Without a pool the answer is the same distance.
+    // Without a pool the answer is the same distance, and with the pool's tasks from the start (solo_pairs 0)
+    // or after a few pairs on one thread (the tasks continuing from its best distance).
     if (pool) {
         EXPECT_EQ(mesh_distance(ma, mb, m).distance, got.distance);
+        for (std::size_t solo : {std::size_t(0), std::size_t(4)}) {
+            MeshDistanceConfig config;
+            config.solo_pairs = solo;
+            EXPECT_EQ(mesh_distance(ma, mb, m, config, pool).distance, got.distance) << "solo_pairs " << solo;
+        }
     }
 }
 
@@ -221,6 +227,11 @@ TYPED_TEST(MeshDistanceTest, FarApartTiesPickSmallestPair) {
         Transform<T> t;
         t.translation = {T(0.25), T(0.5), gap};
         const MeshDistance<T> got = mesh_distance(m, m, t), threaded = mesh_distance(m, m, t, {}, &pool);
+        MeshDistanceConfig tasks_first;  // the pool's tasks from the start, and after a few pairs alone
+        tasks_first.solo_pairs = 0;
+        MeshDistanceConfig after_few;
+        after_few.solo_pairs = 4;
+        const MeshDistance<T> tasks = mesh_distance(m, m, t, tasks_first, &pool), later = mesh_distance(m, m, t, after_few, &pool);
         std::uint32_t ia = invalid_id, ib = invalid_id;
         T best = std::numeric_limits<T>::infinity();
         for (std::uint32_t i = 0; i < grid.size(); ++i)
@@ -236,6 +247,11 @@ TYPED_TEST(MeshDistanceTest, FarApartTiesPickSmallestPair) {
         EXPECT_EQ(threaded.distance, got.distance);
         EXPECT_EQ(threaded.prim_a, ia);
         EXPECT_EQ(threaded.prim_b, ib);
+        for (const MeshDistance<T>* d : {&tasks, &later}) {
+            EXPECT_EQ(d->distance, got.distance);
+            EXPECT_EQ(d->prim_a, ia);
+            EXPECT_EQ(d->prim_b, ib);
+        }
     }
 }
 

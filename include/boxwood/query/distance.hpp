@@ -61,6 +61,11 @@ struct MeshDistanceConfig {
     // Node pairs the top of the search is split into for the pool, per pool thread (default 16; unit:
     // pairs). Ignored without a pool.
     std::size_t task_pairs_per_thread = 16;
+    // Where the root boxes do not overlap, the node pairs one thread pops before the pool's tasks start
+    // (default 1024): most such searches end sooner (two bunnies or armadillos 0.5-2 diagonals apart: 250-700),
+    // and the tasks start only where it did not end, from the best distance it found. 0: the tasks from the
+    // start. Ignored without a pool.
+    std::size_t solo_pairs = 1024;
 };
 
 namespace detail {
@@ -130,10 +135,14 @@ public:
         // as the pooled search's first bound. On one thread it is the whole search (see descend).
         const Entry root = entry(0, 0, nullptr);
         if (pool && root.bound == T(0)) {
-            search(root, first, touch_budget);
-            if (best_d2_.load(std::memory_order_relaxed) == T(0)) return result();
+            if (search(root, first, touch_budget) || best_d2_.load(std::memory_order_relaxed) == T(0)) return result();
         }
         descend(first, pool != nullptr);
+        // Apart, most searches are over within a few hundred pairs, and the pooled tasks would each project
+        // again the triangles one task has already projected into its view frame (bunny, 1 diagonal apart:
+        // 131 us on one thread, 145-224 us on two). So with a pool one thread searches first, within
+        // config.solo_pairs; the pool starts only where that did not finish, from the best distance it found.
+        if (pool && root.bound > T(0) && config.solo_pairs > 0 && search(root, first, config.solo_pairs)) return result();
         std::vector<Entry> frontier{root};
         const std::size_t target = pool ? pool->size() * config.task_pairs_per_thread : 0;
         while (frontier.size() < target) {
@@ -487,9 +496,10 @@ private:
         }
     }
 
-    // The branch and bound from `start`, popping at most `budget` node pairs.
-    void search(const Entry& start, Task& task, std::size_t budget = std::numeric_limits<std::size_t>::max()) {
-        if (prune(start.bound)) return;
+    // The branch and bound from `start`, popping at most `budget` node pairs. Returns whether it finished (the
+    // queue emptied or pruned) rather than running out of budget.
+    bool search(const Entry& start, Task& task, std::size_t budget = std::numeric_limits<std::size_t>::max()) {
+        if (prune(start.bound)) return true;
         if (!task.view_on) {
             Vec3<T> d;
             {
@@ -500,10 +510,11 @@ private:
         }
         std::priority_queue<Entry, std::vector<Entry>, Farther> queue;
         queue.push(start);
-        for (; !queue.empty() && budget > 0; --budget) {
+        for (; !queue.empty(); --budget) {
+            if (budget == 0) return false;
             const Entry e = queue.top();
             queue.pop();
-            if (prune(e.bound)) return;  // the queue is ordered: nothing after it is nearer
+            if (prune(e.bound)) return true;  // the queue is ordered: nothing after it is nearer
             if (is_leaf_pair(e)) {
                 leaf_pair(e, task);
                 continue;
@@ -519,6 +530,7 @@ private:
             }
             expand(e, &task, [&](const Entry& c) { queue.push(c); });
         }
+        return true;
     }
 
     const MeshBvh<T>& a_;
