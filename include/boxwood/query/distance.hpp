@@ -264,19 +264,23 @@ private:
     [[nodiscard]] static Aabb<T> widen(const Aabb<T>& box, T pad) { return {box.lo - Vec3<T>(pad), box.hi + Vec3<T>(pad)}; }
     // The box in the view frame of a leaf's vertices, b's placed in a's frame (b's through the composed map
     // view x b_to_a), widened by the rounding allowance.
+    // (The extents are kept in locals, in a loop of its own: with Aabb::extend GCC left a call per vertex in
+    // view_box's recursion, 17% of the search between meshes a diagonal apart.)
     [[nodiscard]] Aabb<T> leaf_view_box(const Task& task, bool of_b, const BinaryNode<T>& n) const {
-        auto box_of = [&](const std::vector<Triangle<T>>& tris, auto&& to_view) {
-            Aabb<T> box;
-            for (std::uint32_t k = n.index; k < n.index + n.prim_count; ++k) {
-                box.extend(to_view(tris[k].p0));
-                box.extend(to_view(tris[k].p1));
-                box.extend(to_view(tris[k].p2));
-            }
-            return box;
-        };
-        if (!of_b) return widen(box_of(a_.triangles, [&](const Vec3<T>& p) { return task.to_view(p); }), pad_a_);
-        const Transform<T>& m = task.view_of_b;
-        return widen(box_of(b_.triangles, [&](const Vec3<T>& p) { return m.apply_point(p); }), pad_b_);
+        // The coordinates of task.to_view (a's) or of view_of_b.apply_point (b's): the same expressions.
+        const std::array<Vec3<T>, 3>& rows = of_b ? task.view_of_b.rows : task.view;
+        const Vec3<T> shift = of_b ? task.view_of_b.translation : Vec3<T>(T(0));
+        const Triangle<T>* tris = (of_b ? b_.triangles : a_.triangles).data();
+        T lo[3], hi[3];
+        for (int r = 0; r < 3; ++r) lo[r] = std::numeric_limits<T>::infinity(), hi[r] = -std::numeric_limits<T>::infinity();
+        for (std::uint32_t k = n.index; k < n.index + n.prim_count; ++k)
+            for (const Vec3<T>* v : {&tris[k].p0, &tris[k].p1, &tris[k].p2})
+                for (int r = 0; r < 3; ++r) {
+                    const T c = of_b ? dot(rows[r], *v) + shift[r] : dot(rows[r], *v);
+                    lo[r] = std::min(lo[r], c);
+                    hi[r] = std::max(hi[r], c);
+                }
+        return widen(Aabb<T>{{lo[0], lo[1], lo[2]}, {hi[0], hi[1], hi[2]}}, of_b ? pad_b_ : pad_a_);
     }
     // Rounding allowances of the view-frame boxes, taken once per mesh (ulps of the scene's size). A view
     // coordinate of a point p of a's frame is a 3-term dot product with a unit vector: off by < 3.1 ulps of
