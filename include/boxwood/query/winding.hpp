@@ -199,8 +199,10 @@ template <class T>
 
 // The expansions of the wide form's children, bottom-up from its blocks, as the binary tree's from its leaves;
 // writes node `word`'s lanes into out[word] and returns the expansion of the subtree under `word` (box: its box).
+// With a pool, the node's children's subtrees are built as tasks (each writes only its own nodes' entries).
 inline WindingWork wide_expansion(const WideMeshBvh<WideNode<8>>& tree, std::uint32_t word, const Aabb<float>& box,
-                                  std::vector<typename WindingData<float>::WideExpansions>& out) {
+                                  std::vector<typename WindingData<float>::WideExpansions>& out,
+                                  ThreadPool* pool = nullptr) {
     using E = double;
     const Vec3<E> lo = widen_vec<E>(box.lo), hi = widen_vec<E>(box.hi);
     if (wide::is_leaf(word)) {
@@ -217,6 +219,10 @@ inline WindingWork wide_expansion(const WideMeshBvh<WideNode<8>>& tree, std::uin
     }
     const WideNode<8>& node = tree.nodes[word];
     WindingWork kids[8];
+    parallel_for(pool, 0, 8, 1, [&](std::size_t b, std::size_t e) {
+        for (std::size_t l = b; l < e; ++l)
+            if (node.child[l] != wide::empty_child) kids[l] = wide_expansion(tree, node.child[l], node.box(l), out);
+    });
     const WindingWork* present[8];
     std::size_t count = 0;
     auto& x = out[word];
@@ -226,7 +232,6 @@ inline WindingWork wide_expansion(const WideMeshBvh<WideNode<8>>& tree, std::uin
         for (std::size_t j = 0; j < 9; ++j) x.moment[j][l] = 0.0f;
         x.trace[l] = 0.0f;
         if (node.child[l] == wide::empty_child) continue;
-        kids[l] = wide_expansion(tree, node.child[l], node.box(l), out);
         present[count++] = &kids[l];
         const typename WindingData<float>::Expansion r = rounded_expansion<float>(kids[l]);
         x.radius[l] = r.radius;
@@ -237,12 +242,14 @@ inline WindingWork wide_expansion(const WideMeshBvh<WideNode<8>>& tree, std::uin
     return combined_expansion(present, count, lo, hi);
 }
 
-inline std::vector<typename WindingData<float>::WideExpansions> wide_expansions(const WideMeshBvh<WideNode<8>>& tree) {
+// The root's subtrees are built in parallel on the pool (the same bytes whatever the threads).
+inline std::vector<typename WindingData<float>::WideExpansions> wide_expansions(const WideMeshBvh<WideNode<8>>& tree,
+                                                                              ThreadPool* pool = nullptr) {
     std::vector<typename WindingData<float>::WideExpansions> out(tree.nodes.size());
     Aabb<float> root;
     for (unsigned l = 0; l < 8; ++l)
         if (tree.nodes[0].child[l] != wide::empty_child) root.extend(tree.nodes[0].box(l));
-    (void)wide_expansion(tree, 0, root, out);
+    (void)wide_expansion(tree, 0, root, out, pool);
     return out;
 }
 }  // namespace detail
@@ -269,7 +276,7 @@ template <class T>
     WindingData<T> out;
     if constexpr (std::is_same_v<T, float>) {
         if (!mesh.wide.empty() && (forms == WindingForms::both || (forms == WindingForms::used && detail::wide_winding_runs()))) {
-            out.wide = detail::wide_expansions(mesh.wide);
+            out.wide = detail::wide_expansions(mesh.wide, pool);
             if (forms == WindingForms::used) return out;
         }
     }
