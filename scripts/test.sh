@@ -22,17 +22,20 @@ echo "== C++ tests (TSan: the thread pool and every test that runs one structure
 cmake -S . -B build/tsan -G Ninja "${SAN_FLAGS[@]}" -DBOXWOOD_SANITIZE=thread >/dev/null
 # One target per way threads meet: the pool itself, the parallel builders (binned SAH, LBVH, PLOC) and the
 # parallel radix sort (its split into buckets sorted by separate threads) that every other builder's tasks are
-# made of, the batch entry points every query shares (closest point), and each structure that is queried or
-# updated from several threads (scene, refit, update policy, dynamic tree, wide traversal, packets, sorted batches).
+# made of, the batch entry points every query shares (closest point), the pooled mesh distance (tasks sharing
+# one best distance) and the winding data's parallel build, and each structure that is queried or updated from
+# several threads (scene, refit, update policy, dynamic tree, wide traversal, packets, sorted batches).
 cmake --build build/tsan -j "$JOBS" --target test_thread_pool test_binned_sah test_lbvh test_ploc test_morton_sort \
     test_scene test_refit test_vertex_refit test_dynamic_tree test_update_policy test_wide_traverse test_closest_point test_packet \
-    test_ray_order
+    test_ray_order test_mesh_distance test_winding
 TSAN_REGEX="ThreadPool|Parallel|BinnedSah\\.|RadixSort|Scene\\.BatchEqualsSingleAcrossThreads|RefitThreads\\."
 TSAN_REGEX+="|VertexRefit\\.EqualsRefitFromTriangles|VertexRefit\\.MapFromThreadsEqualsTheSerialMap|DynamicTreeThreads\\."
 TSAN_REGEX+="|UpdatePolicy\\.PartialRebuildBytesDoNotDependOnThreads|Refit\\.CompressedNodesAreQuantizedAgainFromTheMovedBoxes"
 TSAN_REGEX+="|WideTraverse\\.BatchesAndConcurrentQueries|BatchesAndThreadsAgree|ThreadCountDoesNotChangeBytes"
 TSAN_REGEX+="|PacketTest\\.BatchesGiveTheSameResultsWithPacketsOnAndOff|PacketTest\\.BatchesTakeTheHybridWalkAndAgree"
 TSAN_REGEX+="|RayOrder\\.Sort"
+TSAN_REGEX+="|MeshDistanceThreads\\.|MeshDistanceTest\\.(SpheresAtOffsetsMatchBruteForce|FarApartTiesPickSmallestPair)"
+TSAN_REGEX+="|WindingTest\\.BatchThreadsAndValidation"
 TSAN_OPTIONS=halt_on_error=1 ctest --test-dir build/tsan --output-on-failure -j "$JOBS" --no-tests=error -R "$TSAN_REGEX"
 
 echo "== Python tests (at ${SECONDS}s)"
