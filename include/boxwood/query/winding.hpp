@@ -348,7 +348,7 @@ BOXWOOD_TARGET_AVX512 inline float winding_wide_avx512(const WideMeshBvh<WideNod
     const __m512d qx = _mm512_set1_pd(q.x), qy = _mm512_set1_pd(q.y), qz = _mm512_set1_pd(q.z);
     const __m512d beta2 = _mm512_set1_pd(E(beta) * E(beta)), zero = _mm512_setzero_pd(), three = _mm512_set1_pd(3.0);
     // (The zero-masked conversions with every lane kept: GCC 12's unmasked ones warn under -Wall.)
-    auto load = [](const float* v) BOXWOOD_TARGET_AVX512 { return _mm512_maskz_cvtps_pd(0xFF, _mm256_loadu_ps(v)); };
+    auto load = [&](const float* v) BOXWOOD_TARGET_AVX512 { return _mm512_maskz_cvtps_pd(0xFF, _mm256_loadu_ps(v)); };
     __m512d far_sum = zero;
     E angles = 0;
     std::uint32_t stack[8 * (max_tree_depth + 1)];
