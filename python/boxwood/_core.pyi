@@ -154,17 +154,17 @@ def intersect_all(bvh: MeshBvhF64, origins: Annotated[NDArray, dict(device='cpu'
     """
 
 @overload
-def collide(a: MeshBvhF32, b: MeshBvhF32, transform: Sequence[float] | None, first_only: bool, self: bool, faces: Annotated[NDArray, dict(device='cpu', writable=False)] | None, threads: object | None) -> object: ...
+def collide(a: MeshBvhF32, b: MeshBvhF32, transform: object | None, first_only: bool, self: bool, faces: Annotated[NDArray, dict(device='cpu', writable=False)] | None, threads: object | None) -> object: ...
 
 @overload
-def collide(a: MeshBvhF64, b: MeshBvhF64, transform: Sequence[float] | None, first_only: bool, self: bool, faces: Annotated[NDArray, dict(device='cpu', writable=False)] | None, threads: object | None) -> object:
+def collide(a: MeshBvhF64, b: MeshBvhF64, transform: object | None, first_only: bool, self: bool, faces: Annotated[NDArray, dict(device='cpu', writable=False)] | None, threads: object | None) -> object:
     """(K, 2) ids of intersecting triangle pairs"""
 
 @overload
-def distance(a: MeshBvhF32, b: MeshBvhF32, transform: Sequence[float] | None, threads: object | None) -> dict: ...
+def distance(a: MeshBvhF32, b: MeshBvhF32, transform: object | None, threads: object | None) -> dict: ...
 
 @overload
-def distance(a: MeshBvhF64, b: MeshBvhF64, transform: Sequence[float] | None, threads: object | None) -> dict:
+def distance(a: MeshBvhF64, b: MeshBvhF64, transform: object | None, threads: object | None) -> dict:
     """
     Minimum distance between two meshes, the closest points (in a's frame) and their triangles
     """

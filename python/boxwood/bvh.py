@@ -174,6 +174,17 @@ def _placement(transform) -> tuple[float, ...] | None:
     return tuple(m.ravel().tolist())  # a microsecond less than converting value by value: collide's own time when apart
 
 
+_FLOAT64 = np.dtype(np.float64)
+
+
+def _transform_arg(transform):
+    """collide's and distance's transform: a float64 2-D array as it is (the core checks its shape and reads
+    it: half a call's time on meshes apart went to the conversion), anything else through _placement."""
+    if type(transform) is np.ndarray and transform.dtype is _FLOAT64 and transform.ndim == 2:
+        return transform
+    return _placement(transform)
+
+
 def _threads(threads) -> int | None:
     if threads is None:
         return None

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _core
-from .bvh import BVH, _placement, _threads
+from .bvh import BVH, _threads, _transform_arg
 from .results import MeshDistance
 
 __all__ = ["collide", "distance"]
@@ -37,7 +37,7 @@ def collide(a: BVH, b: BVH, transform=None, first_only: bool = False, threads: i
     _pair(a, b)
     self_test = a is b and transform is None
     faces = a._faces if self_test else None
-    return _core.collide(a._impl, b._impl, _placement(transform), bool(first_only), self_test, faces,
+    return _core.collide(a._impl, b._impl, _transform_arg(transform), bool(first_only), self_test, faces,
                          _threads(threads))
 
 
@@ -46,5 +46,5 @@ def distance(a: BVH, b: BVH, transform=None, threads: int | None = None) -> Mesh
     with the closest points (in a's frame) and the triangles they lie on: a :class:`MeshDistance`
     (distance 0 when they intersect). Branch and bound over node pairs (Larsen et al. 1999, as in PQP)."""
     _pair(a, b)
-    d = _core.distance(a._impl, b._impl, _placement(transform), _threads(threads))
+    d = _core.distance(a._impl, b._impl, _transform_arg(transform), _threads(threads))
     return MeshDistance(float(d["distance"]), d["point_a"], d["point_b"], int(d["prim_a"]), int(d["prim_b"]))

@@ -58,6 +58,26 @@ std::vector<Vec3<T>> gather_points(const AnyArray& points, const char* name, con
     return out;
 }
 
+// The transform argument of collide and distance: None (the identity), the 12 row-major values [M | t] that
+// boxwood.bvh._placement makes of any (3, 4) or (4, 4) input, or a float64 (3, 4) / (4, 4) array as the caller
+// gave it, read and checked here (_placement's conversion was most of a call on meshes that are apart).
+inline std::optional<std::array<double, 12>> read_placement(nb::handle h) {
+    if (h.is_none()) return std::nullopt;
+    nb::ndarray<const double, nb::ndim<2>, nb::device::cpu> m;
+    if (!nb::try_cast(h, m, false)) return nb::cast<std::array<double, 12>>(h);
+    const std::size_t rows = m.shape(0), cols = m.shape(1);
+    if (!((rows == 3 || rows == 4) && cols == 4))
+        throw nb::value_error(("transform must have shape (3, 4) or (4, 4), got (" + std::to_string(rows) + ", " +
+                               std::to_string(cols) + ")").c_str());
+    const auto v = m.view();
+    if (rows == 4 && !(v(3, 0) == 0.0 && v(3, 1) == 0.0 && v(3, 2) == 0.0 && v(3, 3) == 1.0))
+        throw nb::value_error("transform: a (4, 4) matrix must be affine (last row 0, 0, 0, 1)");
+    std::array<double, 12> out;
+    for (std::size_t r = 0; r < 3; ++r)
+        for (std::size_t c = 0; c < 4; ++c) out[4 * r + c] = v(r, c);
+    return out;
+}
+
 // Affine placement from 12 row-major values [M | t] (the Python layer accepts (3, 4) and (4, 4)).
 template <class T>
 Transform<T> placement(const std::optional<std::array<double, 12>>& m) {
@@ -298,12 +318,12 @@ nb::tuple intersect_all(const PyMeshBvh<T>& bvh, const AnyArray& origins, const 
 // Pairs (K, 2) of intersecting triangles of a and b (b placed in a's frame); with self_faces (a is b),
 // a's own non-adjacent intersecting pairs instead.
 template <class T>
-nb::object collide(const PyMeshBvh<T>& a, const PyMeshBvh<T>& b, const std::optional<std::array<double, 12>>& transform,
+nb::object collide(const PyMeshBvh<T>& a, const PyMeshBvh<T>& b, nb::handle transform,
                    bool first_only, bool self, std::optional<AnyArray> faces, nb::handle threads) {
     const Lease lease(threads);
     CollideConfig config;
     config.stop = first_only ? CollideStop::first_contact : CollideStop::all_pairs;
-    const Transform<T> b_to_a = placement<T>(transform);
+    const Transform<T> b_to_a = placement<T>(read_placement(transform));
     const auto sa = a.snapshot(), sb = b.snapshot();
     std::vector<std::array<std::int64_t, 3>> f;
     if (self && faces) {
@@ -329,10 +349,10 @@ nb::object collide(const PyMeshBvh<T>& a, const PyMeshBvh<T>& b, const std::opti
 }
 
 template <class T>
-nb::dict distance(const PyMeshBvh<T>& a, const PyMeshBvh<T>& b, const std::optional<std::array<double, 12>>& transform,
+nb::dict distance(const PyMeshBvh<T>& a, const PyMeshBvh<T>& b, nb::handle transform,
                   nb::handle threads) {
     const Lease lease(threads);
-    const Transform<T> b_to_a = placement<T>(transform);
+    const Transform<T> b_to_a = placement<T>(read_placement(transform));
     const auto sa = a.snapshot(), sb = b.snapshot();
     MeshDistance<T> r;
     {

@@ -244,6 +244,52 @@ def test_collide_and_distance_match_brute_force(dtype):
         boxwood.collide(a, boxwood.BVH(Vb.astype(np.float64 if dtype == np.float32 else np.float32), Fb))
 
 
+def test_transform_forms_agree():
+    # A float64 2-D array is read by the core itself; every other form goes through the Python conversion.
+    # Each form must place b the same way, and each bad form must be refused with the same message.
+    V, F = icosphere()
+    a = boxwood.BVH(V, F)
+    Vb, Fb = box()
+    b = boxwood.BVH(Vb, Fb)
+    _, M = rigid(1, (0.9, 0.2, 0.1))
+    want = boxwood.collide(a, b, transform=M.tolist())
+    want_d = boxwood.distance(a, b, transform=M.tolist()).distance
+    assert len(want) > 0
+    M4 = np.vstack([M, [0, 0, 0, 1]])
+    forms = {
+        "(3, 4) float64": M,
+        "(4, 4) float64": M4,
+        "(4, 4) float64, Fortran order": np.asfortranarray(M4),
+        "(3, 4) float64, every other column of a (3, 8)": np.repeat(M, 2, axis=1)[:, ::2],
+        "(3, 4) float64, the top of a (4, 4)": M4[:3],
+        "(4, 4) transposed view": np.ascontiguousarray(M4.T).T,
+        "(3, 4) float32": M.astype(np.float32),
+        "nested tuples": tuple(map(tuple, M)),
+    }
+    for name, T in forms.items():
+        got = boxwood.collide(a, b, transform=T)
+        if isinstance(T, np.ndarray) and T.dtype == np.float32:
+            # float32 rounding moves b a little: the same contact, not necessarily the same pair list.
+            assert len(got) > 0, name
+            continue
+        assert np.array_equal(got, want), name
+        assert boxwood.distance(a, b, transform=T).distance == want_d, name
+    bad = {
+        "shape": (np.zeros((3, 3)), "shape \\(3, 4\\) or \\(4, 4\\), got \\(3, 3\\)"),
+        "1-D": (np.zeros(12), "shape"),
+        "not affine": (np.vstack([M, [0, 0, 1, 1]]), "affine"),
+        "NaN in the last row": (np.vstack([M, [0, 0, np.nan, 1]]), "affine"),
+        "NaN in M": (np.where(np.arange(12).reshape(3, 4) == 5, np.nan, M), "finite"),
+        "singular": (np.zeros((3, 4)), "invertible"),
+    }
+    for name, (T, message) in bad.items():
+        for call in (boxwood.collide, boxwood.distance):
+            with pytest.raises(ValueError, match=message):
+                call(a, b, transform=T)
+    # a refused call leaves both trees as they were
+    assert np.array_equal(boxwood.collide(a, b, transform=M), want)
+
+
 def test_self_collision_skips_adjacent_triangles():
     V, F = icosphere()
     closed = boxwood.BVH(V, F)
