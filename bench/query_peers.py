@@ -17,6 +17,8 @@ Queries and peers (each optional: one that does not import is reported and skipp
   call and is slow: timed on the first --igl-sdf-points points; its value is (1 - 2w) times the distance, so the
   sign of it and the distance to its closest point are compared), Warp mesh_query_point_sign_normal and
   _sign_winding_number.
+  Open3D's rows are repeated beside boxwood's sign="parity" with one ray (Open3D's own method) and, on closed
+  meshes, beside sign="pseudonormal" (exact there), so each sign method has its ratio.
 - inside: boxwood contains (winding) against Open3D compute_occupancy, on closed meshes only.
 - mesh-mesh collision and distance against python-fcl (OBBRSS, one thread): a mesh and its copy rotated 0.5 rad
   about the z axis through its box centre and shifted along x by --shifts fractions of the box diagonal; all
@@ -372,12 +374,24 @@ def bench_points(name, path, closed, args, table, skipped):
     ok, text = check_signs(ref_w, ref_p, closed, tol)
     base_p = boxwood_rows("signed distance (pseudonormal)",
                           lambda th: bvh.signed_distance(P, sign="pseudonormal", threads=th), "vs winding: " + text)
+    # Open3D's own sign method (one ray, parity), for the like-for-like ratio.
+    ref_r = np.asarray(bvh.signed_distance(P, sign="parity", parity_rays=1), np.float64)
+    ok, text = check_signs(ref_w, ref_r, closed, tol)
+    base_r = boxwood_rows("signed distance (parity, 1 ray)",
+                          lambda th: bvh.signed_distance(P, sign="parity", parity_rays=1, threads=th),
+                          "vs winding: " + text)
     for peer, queries in setups.items():
-        for key, (query, against, base_s) in {
-            "signed": ("signed distance (winding)", ref_w, base_w),
-            "signed normal": ("signed distance (pseudonormal)", ref_p, base_p),
-            "signed winding": ("signed distance (winding)", ref_w, base_w),
-        }.items():
+        rows = [
+            ("signed", "signed distance (winding)", ref_w, base_w),
+            ("signed normal", "signed distance (pseudonormal)", ref_p, base_p),
+            ("signed winding", "signed distance (winding)", ref_w, base_w),
+            # Open3D's ray parity beside boxwood's, and (closed meshes, where the pseudonormal sign is exact) beside
+            # boxwood's pseudonormal sign: the same answers as the winding rows', by another method each.
+            ("signed", "signed distance (parity, 1 ray)", ref_r, base_r),
+        ]
+        if closed:
+            rows.append(("signed", "signed distance (pseudonormal)", ref_p, base_p))
+        for key, query, against, base_s in rows:
             if key not in queries:
                 continue
             if peer == "libigl" and args.skip_slow:

@@ -186,8 +186,8 @@ def _transform_arg(transform):
 
 
 def _threads(threads) -> int | None:
-    if threads is None:
-        return None
+    if threads is None or type(threads) is int:  # the common cases first (the core checks the value)
+        return threads
     if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)):
         raise TypeError(f"threads must be None or a positive int, got {threads!r}")
     return int(threads)

@@ -11,9 +11,11 @@
 
 #include <algorithm>
 #include <array>
+#include <cstring>
 #include <limits>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "boxwood/query/closest_point.hpp"
@@ -63,18 +65,34 @@ std::vector<Vec3<T>> gather_points(const AnyArray& points, const char* name, con
 // gave it, read and checked here (_placement's conversion was most of a call on meshes that are apart).
 inline std::optional<std::array<double, 12>> read_placement(nb::handle h) {
     if (h.is_none()) return std::nullopt;
-    nb::ndarray<const double, nb::ndim<2>, nb::device::cpu> m;
-    if (!nb::try_cast(h, m, false)) return nb::cast<std::array<double, 12>>(h);
-    const std::size_t rows = m.shape(0), cols = m.shape(1);
+    // The buffer protocol, not nb::ndarray: its import goes through __dlpack__, a capsule and a few attribute
+    // lookups, a fifth of a call that finds nothing.
+    Py_buffer view;
+    if (!PyObject_CheckBuffer(h.ptr()) || PyObject_GetBuffer(h.ptr(), &view, PyBUF_STRIDES | PyBUF_FORMAT) != 0) {
+        PyErr_Clear();
+        return nb::cast<std::array<double, 12>>(h);
+    }
+    struct Release {
+        Py_buffer* v;
+        ~Release() { PyBuffer_Release(v); }
+    } release{&view};
+    const std::string_view format = view.format ? view.format : "B";
+    if (view.ndim != 2 || !(format == "d" || format == "=d" || format == "<d" || format == "@d"))
+        return nb::cast<std::array<double, 12>>(h);
+    const std::size_t rows = std::size_t(view.shape[0]), cols = std::size_t(view.shape[1]);
     if (!((rows == 3 || rows == 4) && cols == 4))
         throw nb::value_error(("transform must have shape (3, 4) or (4, 4), got (" + std::to_string(rows) + ", " +
                                std::to_string(cols) + ")").c_str());
-    const auto v = m.view();
-    if (rows == 4 && !(v(3, 0) == 0.0 && v(3, 1) == 0.0 && v(3, 2) == 0.0 && v(3, 3) == 1.0))
+    auto at = [&](std::size_t r, std::size_t c) {
+        double x;
+        std::memcpy(&x, static_cast<const char*>(view.buf) + r * view.strides[0] + c * view.strides[1], sizeof x);
+        return x;
+    };
+    if (rows == 4 && !(at(3, 0) == 0.0 && at(3, 1) == 0.0 && at(3, 2) == 0.0 && at(3, 3) == 1.0))
         throw nb::value_error("transform: a (4, 4) matrix must be affine (last row 0, 0, 0, 1)");
     std::array<double, 12> out;
     for (std::size_t r = 0; r < 3; ++r)
-        for (std::size_t c = 0; c < 4; ++c) out[4 * r + c] = v(r, c);
+        for (std::size_t c = 0; c < 4; ++c) out[4 * r + c] = at(r, c);
     return out;
 }
 
