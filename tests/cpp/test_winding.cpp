@@ -201,4 +201,94 @@ TYPED_TEST(WindingTest, BatchThreadsAndValidation) {
     EXPECT_THROW(winding_number_batch<T>(mesh, data, points, short_out, &pool), std::invalid_argument);
 }
 
+#if BOXWOOD_X86
+// The AVX-512 kernel's leaf sums: atan2_pd8 against std::atan2 (random angles over many magnitudes, signed zeros,
+// subnormals, infinities and NaN, which must be left to the caller), and block_pair_solid_angles against the
+// scalar solid_angle triangle by triangle (padding lanes, degenerate triangles, the query on a vertex).
+// The kernels through target-attributed wrappers (the sanitizer builds compile tests without -march=native).
+BOXWOOD_TARGET_AVX512 unsigned atan2_lanes(const double* y, const double* x, double* out) {
+    __mmask8 fallback = 0;
+    _mm512_storeu_pd(out, detail::atan2_pd8(_mm512_loadu_pd(y), _mm512_loadu_pd(x), fallback));
+    return fallback;
+}
+BOXWOOD_TARGET_AVX512 double pair_solid_angles(const TriangleBlock& a, const TriangleBlock& b, unsigned lanes, const Vec3<double>& q) {
+    const __m512d qv[3] = {_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z)};
+    return detail::block_pair_solid_angles(a, b, lanes, qv);
+}
+
+TEST(WindingKernels, Atan2LanesMatchStd) {
+    if (!cpu_supports(Isa::avx512)) GTEST_SKIP() << "no AVX-512 on this CPU: the kernel is not used here";
+    std::mt19937_64 rng(3);
+    std::uniform_real_distribution<double> unit(-1.0, 1.0);
+    std::uniform_int_distribution<int> exponent(-1060, 1000);
+    const double inf = std::numeric_limits<double>::infinity();
+    const std::vector<double> special = {0.0, -0.0, 1.0, -1.0, 4e-320, -4e-320, 0.5, -2.0, 1e300, -1e300, inf, -inf,
+                                         std::numeric_limits<double>::quiet_NaN()};
+    std::vector<double> ys, xs;
+    for (int i = 0; i < 200000; ++i) {
+        const bool scaled = i % 3 == 0;
+        ys.push_back(unit(rng) * (scaled ? std::ldexp(1.0, exponent(rng)) : 1.0));
+        xs.push_back(unit(rng) * (i % 5 == 0 ? std::ldexp(1.0, exponent(rng)) : 1.0));
+    }
+    for (double y : special)
+        for (double x : special) ys.push_back(y), xs.push_back(x);
+    while (ys.size() % 8) ys.push_back(1.0), xs.push_back(1.0);
+    std::size_t left_to_caller = 0;
+    for (std::size_t i = 0; i < ys.size(); i += 8) {
+        double got[8];
+        const unsigned fallback = atan2_lanes(&ys[i], &xs[i], got);
+        for (unsigned l = 0; l < 8; ++l) {
+            const double y = ys[i + l], x = xs[i + l];
+            const bool should_fall_back = !std::isfinite(x) || !std::isfinite(y) || (x == 0.0 && y == 0.0);
+            ASSERT_EQ(bool(fallback >> l & 1), should_fall_back) << "y " << y << " x " << x;
+            if (should_fall_back) {
+                ++left_to_caller;
+                continue;
+            }
+            const double want = std::atan2(y, x);
+            const double ulp = std::abs(std::nextafter(want, 2 * want + 1.0) - want);
+            EXPECT_LE(std::abs(got[l] - want), 4 * std::max(ulp, std::numeric_limits<double>::denorm_min()))
+                << "y " << y << " x " << x << ": " << got[l] << " against " << want;
+            EXPECT_EQ(std::signbit(got[l]), std::signbit(want)) << "y " << y << " x " << x;
+        }
+    }
+    // Every pair of specials with a non-finite value (169 - 10 * 10) or both zero (4), at least.
+    EXPECT_GE(left_to_caller, 73u);
+}
+
+TEST(WindingKernels, BlockPairSolidAnglesMatchScalar) {
+    if (!cpu_supports(Isa::avx512)) GTEST_SKIP() << "no AVX-512 on this CPU: the kernel is not used here";
+    std::mt19937_64 rng(4);
+    std::uniform_real_distribution<float> unit(-1.0f, 1.0f);
+    for (int trial = 0; trial < 3000; ++trial) {
+        std::vector<Triangle<float>> tris(8);
+        for (auto& t : tris) t = {{unit(rng), unit(rng), unit(rng)}, {unit(rng), unit(rng), unit(rng)}, {unit(rng), unit(rng), unit(rng)}};
+        if (trial % 4 == 1) tris[2].p2 = tris[2].p1;                          // a degenerate triangle
+        if (trial % 4 == 2) tris[5] = {tris[5].p0, tris[5].p0, tris[5].p0};  // a point
+        const std::uint32_t count = trial % 3 == 0 ? 8 : 5 + trial % 3;      // padding lanes in the second block
+        std::vector<std::uint32_t> ids(count);
+        for (std::uint32_t i = 0; i < count; ++i) ids[i] = i;
+        TriangleBlock blocks[2];
+        pack_triangle_blocks(std::span<const Triangle<float>>(tris.data(), count), ids, blocks);
+        Vec3<double> q{unit(rng), unit(rng), unit(rng)};
+        if (trial % 7 == 3) q = {tris[1].p1.x, tris[1].p1.y, tris[1].p1.z};  // on a vertex: that lane left to std::atan2
+        for (unsigned lanes : {0xFFu, 0x0Fu, 0xA5u, 0u}) {
+            double want = 0.0, scale = 0.0;
+            for (unsigned l = 0; l < 8; ++l) {
+                if (!(lanes >> l & 1) || l >= count) continue;
+                const Triangle<float>& t = tris[l];
+                const double w = detail::solid_angle(Vec3<double>{t.p0.x, t.p0.y, t.p0.z} - q, Vec3<double>{t.p1.x, t.p1.y, t.p1.z} - q,
+                                                     Vec3<double>{t.p2.x, t.p2.y, t.p2.z} - q);
+                want += w;
+                scale += std::abs(w);
+            }
+            unsigned valid = 0;
+            for (unsigned l = 0; l < 8; ++l) valid |= unsigned(blocks[l / 4].prim[l % 4] != invalid_id) << l;
+            const double got = pair_solid_angles(blocks[0], blocks[1], lanes & valid, q);
+            EXPECT_NEAR(got, want, 1e-13 * (1.0 + scale)) << "trial " << trial << " lanes " << lanes;
+        }
+    }
+}
+#endif
+
 }  // namespace

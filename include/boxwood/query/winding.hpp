@@ -335,10 +335,78 @@ void check_winding(const MeshBvh<T>& mesh, const WindingData<T>& data, const Win
 
 #if BOXWOOD_X86
 namespace detail {
+// atan2(y, x) in eight double lanes (AVX-512), within a few ulps of std::atan2 where x and y are finite and not
+// both zero; the other lanes are set in `fallback` (and hold no meaning) for the caller to take std::atan2's.
+// The octant symmetries bring the angle to atan(t), t = min(|x|, |y|) / max(|x|, |y|) in [0, 1]; then
+// atan t = phi + atan((t - tan phi) / (1 + t tan phi)) about phi = 0, pi/8 or pi/4 leaves |u| <= tan(pi/16),
+// where the odd Taylor series of atan u to u^21 is within 3e-18 (the next term, |u|^23 / 23).
+BOXWOOD_TARGET_AVX512 inline __m512d atan2_pd8(__m512d y, __m512d x, __mmask8& fallback) {
+    const __m512d zero = _mm512_setzero_pd(), one = _mm512_set1_pd(1.0);
+    const __m512d ax = _mm512_abs_pd(x), ay = _mm512_abs_pd(y);
+    const __m512d big = _mm512_set1_pd(std::numeric_limits<double>::max());
+    const __mmask8 finite = _mm512_cmp_pd_mask(ax, big, _CMP_LE_OQ) & _mm512_cmp_pd_mask(ay, big, _CMP_LE_OQ);
+    // (The zero-masked forms with every lane kept: GCC 12's unmasked ones start from an undefined register.)
+    const __m512d hi = _mm512_maskz_max_pd(0xFF, ax, ay), lo = _mm512_maskz_min_pd(0xFF, ax, ay);
+    fallback = __mmask8(~finite | _mm512_cmp_pd_mask(hi, zero, _CMP_EQ_OQ));
+    const __m512d t = _mm512_div_pd(lo, _mm512_mask_blend_pd(fallback, hi, one));
+    const __mmask8 mid = _mm512_cmp_pd_mask(t, _mm512_set1_pd(0.19891236737965800691), _CMP_GT_OQ);  // tan(pi/16)
+    const __mmask8 top = _mm512_cmp_pd_mask(t, _mm512_set1_pd(0.66817863791929891999), _CMP_GT_OQ);  // tan(3 pi/16)
+    const __m512d c = _mm512_mask_blend_pd(top, _mm512_mask_blend_pd(mid, zero, _mm512_set1_pd(0.41421356237309504880)), one);
+    const __m512d phi = _mm512_mask_blend_pd(top, _mm512_mask_blend_pd(mid, zero, _mm512_set1_pd(0.39269908169872415481)),
+                                             _mm512_set1_pd(0.78539816339744830962));
+    const __m512d u = _mm512_div_pd(_mm512_sub_pd(t, c), _mm512_fmadd_pd(t, c, one));
+    const __m512d z = _mm512_mul_pd(u, u);
+    __m512d poly = _mm512_set1_pd(1.0 / 21.0);
+    for (int k = 9; k >= 0; --k) poly = _mm512_fmadd_pd(poly, z, _mm512_set1_pd((k % 2 ? -1.0 : 1.0) / double(2 * k + 1)));
+    __m512d r = _mm512_add_pd(phi, _mm512_mul_pd(u, poly));
+    r = _mm512_mask_sub_pd(r, _mm512_cmp_pd_mask(ay, ax, _CMP_GT_OQ), _mm512_set1_pd(std::numbers::pi / 2), r);
+    r = _mm512_mask_sub_pd(r, _mm512_cmp_pd_mask(x, zero, _CMP_LT_OQ), _mm512_set1_pd(std::numbers::pi), r);
+    // r >= 0 here: y's sign bit onto it (atan2(-0, x) is -0 or -pi).
+    const __m512i sign = _mm512_and_si512(_mm512_castpd_si512(y), _mm512_set1_epi64(std::int64_t(0x8000000000000000ull)));
+    return _mm512_castsi512_pd(_mm512_or_si512(_mm512_castpd_si512(r), sign));
+}
+
+// The solid angles of two blocks' eight triangles at q (lanes 0-3 from a, 4-7 from b; solid_angle's
+// expressions lane for lane), summed over the lanes in `lanes`.
+BOXWOOD_TARGET_AVX512 inline double block_pair_solid_angles(const TriangleBlock& a, const TriangleBlock& b, unsigned lanes,
+                                                            const __m512d* q) {
+    __m512d v[3][3];
+    for (int k = 0; k < 3; ++k)
+        for (int axis = 0; axis < 3; ++axis) {
+            const __m256 row = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_load_ps(a.p[k][axis])), _mm_load_ps(b.p[k][axis]), 1);
+            v[k][axis] = _mm512_sub_pd(_mm512_maskz_cvtps_pd(0xFF, row), q[axis]);
+        }
+    auto dot = [](const __m512d* x, const __m512d* y) BOXWOOD_TARGET_AVX512 {
+        return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(x[0], y[0]), _mm512_mul_pd(x[1], y[1])), _mm512_mul_pd(x[2], y[2]));
+    };
+    const __m512d la = _mm512_maskz_sqrt_pd(0xFF, dot(v[0], v[0])), lb = _mm512_maskz_sqrt_pd(0xFF, dot(v[1], v[1])),
+                  lc = _mm512_maskz_sqrt_pd(0xFF, dot(v[2], v[2]));
+    const __m512d bc[3] = {_mm512_sub_pd(_mm512_mul_pd(v[1][1], v[2][2]), _mm512_mul_pd(v[1][2], v[2][1])),
+                           _mm512_sub_pd(_mm512_mul_pd(v[1][2], v[2][0]), _mm512_mul_pd(v[1][0], v[2][2])),
+                           _mm512_sub_pd(_mm512_mul_pd(v[1][0], v[2][1]), _mm512_mul_pd(v[1][1], v[2][0]))};
+    const __m512d num = dot(v[0], bc);
+    const __m512d den = _mm512_add_pd(_mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(_mm512_mul_pd(la, lb), lc), _mm512_mul_pd(dot(v[0], v[1]), lc)),
+                                                    _mm512_mul_pd(dot(v[0], v[2]), lb)),
+                                      _mm512_mul_pd(dot(v[1], v[2]), la));
+    __mmask8 fallback;
+    const __m512d angle = atan2_pd8(num, den, fallback);
+    alignas(64) double a8[8];
+    _mm512_store_pd(a8, _mm512_maskz_mov_pd(__mmask8(lanes & ~unsigned(fallback)), angle));
+    double sum = 2.0 * (((a8[0] + a8[1]) + (a8[2] + a8[3])) + ((a8[4] + a8[5]) + (a8[6] + a8[7])));
+    if (const unsigned rest = lanes & unsigned(fallback)) {
+        alignas(64) double n8[8], d8[8];
+        _mm512_store_pd(n8, num);
+        _mm512_store_pd(d8, den);
+        for (unsigned m = rest; m; m &= m - 1) sum += 2.0 * std::atan2(n8[__builtin_ctz(m)], d8[__builtin_ctz(m)]);
+    }
+    return sum;
+}
+
 // winding_number over the 8-wide form (AVX-512): a node's eight children tested and, where far, expanded at
 // once in zmm registers of doubles, the binary traversal's expressions lane for lane (from the wide
 // children's own expansions, so the cut differs: the same accuracy, not the same bits); near leaves summed
-// exactly, triangle by triangle, as there. About 50 expansions and 50 opened nodes a query on the bunny's
+// exactly, eight triangles at a time (block_pair_solid_angles, with atan2_pd8 for std::atan2: on the
+// architectural scenes a query sums 40-250 triangles exactly, their big triangles keeping many nodes near). About 50 expansions and 50 opened nodes a query on the bunny's
 // binary tree, one at a time.
 BOXWOOD_TARGET_AVX512 inline float winding_wide_avx512(const WideMeshBvh<WideNode<8>>& tree,
                                                        const std::vector<typename WindingData<float>::WideExpansions>& x,
@@ -346,6 +414,7 @@ BOXWOOD_TARGET_AVX512 inline float winding_wide_avx512(const WideMeshBvh<WideNod
     using E = double;
     const Vec3<E> q = widen_vec<E>(p);
     const __m512d qx = _mm512_set1_pd(q.x), qy = _mm512_set1_pd(q.y), qz = _mm512_set1_pd(q.z);
+    const __m512d qv[3] = {qx, qy, qz};
     const __m512d beta2 = _mm512_set1_pd(E(beta) * E(beta)), zero = _mm512_setzero_pd(), three = _mm512_set1_pd(3.0);
     // (The zero-masked conversions with every lane kept: GCC 12's unmasked ones warn under -Wall.)
     auto load = [&](const float* v) BOXWOOD_TARGET_AVX512 { return _mm512_maskz_cvtps_pd(0xFF, _mm256_loadu_ps(v)); };
@@ -383,12 +452,15 @@ BOXWOOD_TARGET_AVX512 inline float winding_wide_avx512(const WideMeshBvh<WideNod
                 stack[size++] = c;
                 continue;
             }
-            for (std::uint32_t b = wide::leaf_first(c), end = b + wide::leaf_count(c); b < end; ++b)
-                for (unsigned l = 0; l < 4; ++l) {
-                    if (tree.blocks[b].prim[l] == invalid_id) continue;
-                    const Triangle<float> t = tree.blocks[b].triangle(l);
-                    angles += solid_angle(widen_vec<E>(t.p0) - q, widen_vec<E>(t.p1) - q, widen_vec<E>(t.p2) - q);
-                }
+            // The leaf's blocks two at a time (an odd last one in the low lanes), padding lanes left out.
+            for (std::uint32_t b = wide::leaf_first(c), end = b + wide::leaf_count(c); b < end; b += 2) {
+                const TriangleBlock& first = tree.blocks[b];
+                const TriangleBlock& second = b + 1 < end ? tree.blocks[b + 1] : first;
+                unsigned lanes = 0;
+                for (unsigned l = 0; l < 4; ++l)
+                    lanes |= unsigned(first.prim[l] != invalid_id) << l | unsigned(b + 1 < end && second.prim[l] != invalid_id) << (l + 4);
+                angles += block_pair_solid_angles(first, second, lanes, qv);
+            }
         }
     }
     alignas(64) E lanes[8];
