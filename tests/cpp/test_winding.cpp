@@ -213,7 +213,13 @@ BOXWOOD_TARGET_AVX512 unsigned atan2_lanes(const double* y, const double* x, dou
 }
 BOXWOOD_TARGET_AVX512 double pair_solid_angles(const TriangleBlock& a, const TriangleBlock& b, unsigned lanes, const Vec3<double>& q) {
     const __m512d qv[3] = {_mm512_set1_pd(q.x), _mm512_set1_pd(q.y), _mm512_set1_pd(q.z)};
-    return detail::block_pair_solid_angles(a, b, lanes, qv);
+    __m512d sum = _mm512_set1_pd(0.25);  // added to, lane by lane
+    const double rest = detail::block_pair_solid_angles(a, b, lanes, qv, sum);
+    alignas(64) double s8[8];
+    _mm512_store_pd(s8, sum);
+    double total = rest;
+    for (double x : s8) total += x - 0.25;
+    return total;
 }
 
 TEST(WindingKernels, Atan2LanesMatchStd) {

@@ -355,9 +355,14 @@ BOXWOOD_TARGET_AVX512 inline __m512d atan2_pd8(__m512d y, __m512d x, __mmask8& f
     const __m512d phi = _mm512_mask_blend_pd(top, _mm512_mask_blend_pd(mid, zero, _mm512_set1_pd(0.39269908169872415481)),
                                              _mm512_set1_pd(0.78539816339744830962));
     const __m512d u = _mm512_div_pd(_mm512_sub_pd(t, c), _mm512_fmadd_pd(t, c, one));
-    const __m512d z = _mm512_mul_pd(u, u);
-    __m512d poly = _mm512_set1_pd(1.0 / 21.0);
-    for (int k = 9; k >= 0; --k) poly = _mm512_fmadd_pd(poly, z, _mm512_set1_pd((k % 2 ? -1.0 : 1.0) / double(2 * k + 1)));
+    // sum_k c_k z^k, c_k = (-1)^k / (2k + 1), k = 0..10, by Estrin's scheme (a dependency chain of five steps
+    // rather than Horner's eleven: a leaf's sum waited on it).
+    const __m512d z = _mm512_mul_pd(u, u), z2 = _mm512_mul_pd(z, z), z4 = _mm512_mul_pd(z2, z2), z8 = _mm512_mul_pd(z4, z4);
+    auto coef = [](int k) BOXWOOD_TARGET_AVX512 { return _mm512_set1_pd((k % 2 ? -1.0 : 1.0) / double(2 * k + 1)); };
+    auto pair = [&](int k) BOXWOOD_TARGET_AVX512 { return _mm512_fmadd_pd(coef(k + 1), z, coef(k)); };  // c_k + c_k+1 z
+    const __m512d r0 = _mm512_fmadd_pd(pair(2), z2, pair(0)), r1 = _mm512_fmadd_pd(pair(6), z2, pair(4)),
+                  r2 = _mm512_fmadd_pd(coef(10), z2, pair(8));
+    const __m512d poly = _mm512_fmadd_pd(r2, z8, _mm512_fmadd_pd(r1, z4, r0));
     __m512d r = _mm512_add_pd(phi, _mm512_mul_pd(u, poly));
     r = _mm512_mask_sub_pd(r, _mm512_cmp_pd_mask(ay, ax, _CMP_GT_OQ), _mm512_set1_pd(std::numbers::pi / 2), r);
     r = _mm512_mask_sub_pd(r, _mm512_cmp_pd_mask(x, zero, _CMP_LT_OQ), _mm512_set1_pd(std::numbers::pi), r);
@@ -367,9 +372,10 @@ BOXWOOD_TARGET_AVX512 inline __m512d atan2_pd8(__m512d y, __m512d x, __mmask8& f
 }
 
 // The solid angles of two blocks' eight triangles at q (lanes 0-3 from a, 4-7 from b; solid_angle's
-// expressions lane for lane), summed over the lanes in `lanes`.
+// expressions lane for lane) over the lanes in `lanes`: added lane by lane to `sum`, but for lanes left to
+// std::atan2, whose angles are summed in the result.
 BOXWOOD_TARGET_AVX512 inline double block_pair_solid_angles(const TriangleBlock& a, const TriangleBlock& b, unsigned lanes,
-                                                            const __m512d* q) {
+                                                            const __m512d* q, __m512d& sum) {
     __m512d v[3][3];
     for (int k = 0; k < 3; ++k)
         for (int axis = 0; axis < 3; ++axis) {
@@ -390,16 +396,15 @@ BOXWOOD_TARGET_AVX512 inline double block_pair_solid_angles(const TriangleBlock&
                                       _mm512_mul_pd(dot(v[1], v[2]), la));
     __mmask8 fallback;
     const __m512d angle = atan2_pd8(num, den, fallback);
-    alignas(64) double a8[8];
-    _mm512_store_pd(a8, _mm512_maskz_mov_pd(__mmask8(lanes & ~unsigned(fallback)), angle));
-    double sum = 2.0 * (((a8[0] + a8[1]) + (a8[2] + a8[3])) + ((a8[4] + a8[5]) + (a8[6] + a8[7])));
+    sum = _mm512_mask_add_pd(sum, __mmask8(lanes & ~unsigned(fallback)), sum, _mm512_add_pd(angle, angle));
+    double rest_sum = 0.0;
     if (const unsigned rest = lanes & unsigned(fallback)) {
         alignas(64) double n8[8], d8[8];
         _mm512_store_pd(n8, num);
         _mm512_store_pd(d8, den);
-        for (unsigned m = rest; m; m &= m - 1) sum += 2.0 * std::atan2(n8[__builtin_ctz(m)], d8[__builtin_ctz(m)]);
+        for (unsigned m = rest; m; m &= m - 1) rest_sum += 2.0 * std::atan2(n8[__builtin_ctz(m)], d8[__builtin_ctz(m)]);
     }
-    return sum;
+    return rest_sum;
 }
 
 // winding_number over the 8-wide form (AVX-512): a node's eight children tested and, where far, expanded at
@@ -418,7 +423,7 @@ BOXWOOD_TARGET_AVX512 inline float winding_wide_avx512(const WideMeshBvh<WideNod
     const __m512d beta2 = _mm512_set1_pd(E(beta) * E(beta)), zero = _mm512_setzero_pd(), three = _mm512_set1_pd(3.0);
     // (The zero-masked conversions with every lane kept: GCC 12's unmasked ones warn under -Wall.)
     auto load = [&](const float* v) BOXWOOD_TARGET_AVX512 { return _mm512_maskz_cvtps_pd(0xFF, _mm256_loadu_ps(v)); };
-    __m512d far_sum = zero;
+    __m512d far_sum = zero, angle_lanes = zero;
     E angles = 0;
     std::uint32_t stack[8 * (max_tree_depth + 1)];
     std::size_t size = 0;
@@ -459,13 +464,15 @@ BOXWOOD_TARGET_AVX512 inline float winding_wide_avx512(const WideMeshBvh<WideNod
                 unsigned lanes = 0;
                 for (unsigned l = 0; l < 4; ++l)
                     lanes |= unsigned(first.prim[l] != invalid_id) << l | unsigned(b + 1 < end && second.prim[l] != invalid_id) << (l + 4);
-                angles += block_pair_solid_angles(first, second, lanes, qv);
+                angles += block_pair_solid_angles(first, second, lanes, qv, angle_lanes);
             }
         }
     }
-    alignas(64) E lanes[8];
+    alignas(64) E lanes[8], exact[8];
     _mm512_store_pd(lanes, far_sum);
+    _mm512_store_pd(exact, angle_lanes);
     const E far_total = ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])) + ((lanes[4] + lanes[5]) + (lanes[6] + lanes[7]));
+    angles += ((exact[0] + exact[1]) + (exact[2] + exact[3])) + ((exact[4] + exact[5]) + (exact[6] + exact[7]));
     return float((angles + far_total) / (4.0 * std::numbers::pi));
 }
 }  // namespace detail
