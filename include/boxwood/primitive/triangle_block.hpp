@@ -50,6 +50,12 @@ struct alignas(16) TriangleBlock {
         for (std::size_t k = 0; k < 3; ++k)
             for (std::size_t a = 0; a < 3; ++a) p[k][a][lane] = (*v[k])[a];
     }
+    // Bit l set where lane l holds a triangle (not padding).
+    [[nodiscard]] unsigned lane_mask() const {
+        unsigned m = 0;
+        for (unsigned l = 0; l < lanes; ++l) m |= unsigned(prim[l] != invalid_id) << l;
+        return m;
+    }
     [[nodiscard]] std::uint32_t count() const {
         std::uint32_t n = 0;
         for (std::uint32_t id : prim) n += id != invalid_id;
@@ -217,6 +223,15 @@ struct BlockRay {
     return mask;
 }
 
+namespace detail {
+// Row (vertex k, axis) of two blocks in one ymm register: lanes 0-3 from a, 4-7 from b (the pair kernels' load:
+// rays here, closest points in traverse/nearest_wide.hpp, winding numbers in query/winding.hpp).
+[[gnu::always_inline]] BOXWOOD_TARGET_AVX512 inline __m256 block_pair_row(const TriangleBlock& a, const TriangleBlock& b,
+                                                                         int k, int axis) {
+    return _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_load_ps(a.p[k][axis])), _mm_load_ps(b.p[k][axis]), 1);
+}
+}  // namespace detail
+
 // Two blocks at once, eight lanes (a's in 0-3, b's in 4-7): intersect_block_avx2's operations lane for lane on
 // twice the width (float shear in ymm, edge functions and t in zmm doubles), so each lane's mask bit, t, u and
 // v are that test's bits. (The conversions are the zero-masked forms with every lane kept: GCC 12's unmasked
@@ -226,9 +241,7 @@ struct BlockRay {
     __m256& u_out, __m256& v_out) {
     const __m256 ox = _mm256_set1_ps(r.ox), oy = _mm256_set1_ps(r.oy), oz = _mm256_set1_ps(r.oz);
     const __m256 sx = _mm256_set1_ps(r.sx), sy = _mm256_set1_ps(r.sy);
-    auto both = [&](int k, int axis) BOXWOOD_TARGET_AVX512 {
-        return _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_load_ps(a.p[k][axis])), _mm_load_ps(b.p[k][axis]), 1);
-    };
+    auto both = [&](int k, int axis) BOXWOOD_TARGET_AVX512 { return detail::block_pair_row(a, b, k, axis); };
     __m512d X[3], Y[3], Z[3];
     for (int k = 0; k < 3; ++k) {
         const __m256 dx = _mm256_sub_ps(both(k, r.kx), ox);

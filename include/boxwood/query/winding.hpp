@@ -36,6 +36,7 @@
 
 #include "boxwood/build/config.hpp"
 #include "boxwood/mesh_bvh.hpp"
+#include "boxwood/primitive/triangle_block.hpp"
 #include "boxwood/simd/cpu.hpp"
 #include "boxwood/traverse/batch.hpp"
 
@@ -379,8 +380,7 @@ BOXWOOD_TARGET_AVX512 inline double block_pair_solid_angles(const TriangleBlock&
     __m512d v[3][3];
     for (int k = 0; k < 3; ++k)
         for (int axis = 0; axis < 3; ++axis) {
-            const __m256 row = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_load_ps(a.p[k][axis])), _mm_load_ps(b.p[k][axis]), 1);
-            v[k][axis] = _mm512_sub_pd(_mm512_maskz_cvtps_pd(0xFF, row), q[axis]);
+            v[k][axis] = _mm512_sub_pd(_mm512_maskz_cvtps_pd(0xFF, block_pair_row(a, b, k, axis)), q[axis]);
         }
     auto dot = [](const __m512d* x, const __m512d* y) BOXWOOD_TARGET_AVX512 {
         return _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(x[0], y[0]), _mm512_mul_pd(x[1], y[1])), _mm512_mul_pd(x[2], y[2]));
@@ -411,8 +411,8 @@ BOXWOOD_TARGET_AVX512 inline double block_pair_solid_angles(const TriangleBlock&
 // once in zmm registers of doubles, the binary traversal's expressions lane for lane (from the wide
 // children's own expansions, so the cut differs: the same accuracy, not the same bits); near leaves summed
 // exactly, eight triangles at a time (block_pair_solid_angles, with atan2_pd8 for std::atan2: on the
-// architectural scenes a query sums 40-250 triangles exactly, their big triangles keeping many nodes near). About 50 expansions and 50 opened nodes a query on the bunny's
-// binary tree, one at a time.
+// architectural scenes a query sums 40-250 triangles exactly, their big triangles keeping many nodes near).
+// About 50 expansions and 50 opened nodes a query on the bunny's binary tree, one at a time.
 BOXWOOD_TARGET_AVX512 inline float winding_wide_avx512(const WideMeshBvh<WideNode<8>>& tree,
                                                        const std::vector<typename WindingData<float>::WideExpansions>& x,
                                                        const Vec3<float>& p, float beta) {
@@ -461,9 +461,7 @@ BOXWOOD_TARGET_AVX512 inline float winding_wide_avx512(const WideMeshBvh<WideNod
             for (std::uint32_t b = wide::leaf_first(c), end = b + wide::leaf_count(c); b < end; b += 2) {
                 const TriangleBlock& first = tree.blocks[b];
                 const TriangleBlock& second = b + 1 < end ? tree.blocks[b + 1] : first;
-                unsigned lanes = 0;
-                for (unsigned l = 0; l < 4; ++l)
-                    lanes |= unsigned(first.prim[l] != invalid_id) << l | unsigned(b + 1 < end && second.prim[l] != invalid_id) << (l + 4);
+                const unsigned lanes = first.lane_mask() | (b + 1 < end ? second.lane_mask() << 4 : 0u);
                 angles += block_pair_solid_angles(first, second, lanes, qv, angle_lanes);
             }
         }

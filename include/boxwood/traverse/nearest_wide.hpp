@@ -65,13 +65,6 @@ inline bool may_beat_one(double estimate, double slack, float radius2) {
     return estimate <= r2 || estimate <= r2 + slack * (2.0 * std::sqrt(r2) + slack);
 }
 
-// Lanes of a block holding a triangle (not padding).
-inline unsigned block_lanes(const TriangleBlock& b) {
-    unsigned m = 0;
-    for (unsigned l = 0; l < 4; ++l) m |= unsigned(b.prim[l] != invalid_id) << l;
-    return m;
-}
-
 // Lanes of a node holding a child.
 inline unsigned valid_children(const WideNode<8>& node) {
     unsigned m = 0;
@@ -120,7 +113,7 @@ inline unsigned block_candidates(const TriangleBlock& b, const Point& q, float l
     block_box_distances_scalar(b, q.p, d4);
     unsigned m = 0;
     for (unsigned l = 0; l < 4; ++l) m |= unsigned(d4[l] <= limit) << l;
-    return m & block_lanes(b);
+    return m & b.lane_mask();
 }
 // The nearest of the children in mask (the lowest lane among equal distances).
 inline unsigned nearest_child(unsigned mask, const float* d2) {
@@ -262,12 +255,9 @@ using nearest_avx2::child_distances;
 using nearest_avx2::may_beat;
 using nearest_avx2::nearest_child;
 
-// Row (vertex k, axis a) of two blocks: lanes 0-3 from `a`, 4-7 from `b`.
-BOXWOOD_TARGET_AVX512 inline __m256 pair_row(const TriangleBlock& a, const TriangleBlock& b, int k, int axis) {
-    return _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_load_ps(a.p[k][axis])), _mm_load_ps(b.p[k][axis]), 1);
-}
+using detail::block_pair_row;
 BOXWOOD_TARGET_AVX512 inline __m256 pair_axis_distance(const TriangleBlock& a, const TriangleBlock& b, int axis, __m256 p) {
-    const __m256 v0 = pair_row(a, b, 0, axis), v1 = pair_row(a, b, 1, axis), v2 = pair_row(a, b, 2, axis);
+    const __m256 v0 = block_pair_row(a, b, 0, axis), v1 = block_pair_row(a, b, 1, axis), v2 = block_pair_row(a, b, 2, axis);
     const __m256 lo = _mm256_min_ps(v0, _mm256_min_ps(v1, v2)), hi = _mm256_max_ps(v0, _mm256_max_ps(v1, v2));
     return _mm256_max_ps(_mm256_max_ps(_mm256_sub_ps(lo, p), _mm256_sub_ps(p, hi)), _mm256_setzero_ps());
 }
@@ -312,7 +302,7 @@ struct Doubles {
 #include "boxwood/traverse/nearest_estimates.inl"
 // block_estimates over the eight triangles of a (lanes 0-3) and b (4-7).
 BOXWOOD_TARGET_AVX512 inline void pair_estimates(const TriangleBlock& ta, const TriangleBlock& tb, const Point& q, double* d2, double* slack) {
-    triangle_estimates([&](int k, int a) BOXWOOD_TARGET_AVX512 { return _mm512_maskz_cvtps_pd(0xFF, pair_row(ta, tb, k, a)); },
+    triangle_estimates([&](int k, int a) BOXWOOD_TARGET_AVX512 { return _mm512_maskz_cvtps_pd(0xFF, block_pair_row(ta, tb, k, a)); },
                        q.d8, q.magnitude8, d2, slack);
 }
 #include "boxwood/traverse/nearest_wide_kernel.inl"
