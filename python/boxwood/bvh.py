@@ -112,9 +112,19 @@ def _as_array(a, name: str) -> np.ndarray:
         raise TypeError(f"{name} must be an array (NumPy, buffer protocol or DLPack); got {type(a).__name__}: {error}")
 
 
+_FLOAT32 = np.dtype(np.float32)
+_FLOAT64 = np.dtype(np.float64)
+_FLOATS = (_FLOAT32, _FLOAT64)
+
+
 def _as_cols(a, name: str, kinds: str, cols: int) -> np.ndarray:
     """A 2-D (n, cols) array view of ``a``; copied only to convert an unsupported dtype (float16 -> float64,
     int16 -> int64, byte-swapped -> native)."""
+    # The common case first, by identity (native float32 and float64 dtypes are singletons): the general
+    # checks below compare dtype objects, a few tenths of a microsecond each, which a call of one ray notices.
+    if type(a) is np.ndarray and kinds == "f" and (a.dtype is _FLOAT32 or a.dtype is _FLOAT64) \
+            and a.ndim == 2 and a.shape[1] == cols:
+        return a
     arr = _as_array(a, name)
     if arr.dtype.kind not in kinds:
         want = "float32 or float64" if kinds == "f" else "int32 or int64"
@@ -132,15 +142,35 @@ def _as_n3(a, name: str, kinds: str) -> np.ndarray:
     return _as_cols(a, name, kinds, 3)
 
 
+# The (n,) views of the default tmin and tmax (0.0 and inf) for the last few n: a call of one ray spent a
+# microsecond making the two. Read-only: nothing outside this module sees them.
+_DEFAULT_ROWS: dict[tuple[float, int], np.ndarray] = {}
+
+
+def _default_rows(value: float, n: int) -> np.ndarray:
+    rows = _DEFAULT_ROWS.get((value, n))
+    if rows is None:
+        if len(_DEFAULT_ROWS) >= 32:
+            _DEFAULT_ROWS.clear()
+        base = np.array(value)
+        base.flags.writeable = False
+        rows = _DEFAULT_ROWS[(value, n)] = np.ndarray((n,), base.dtype, base, 0, (0,))
+    return rows
+
+
 def _interval(value, n: int, name: str) -> np.ndarray:
     """tmin/tmax as an (n,) float array; a scalar is broadcast without copying."""
-    arr = _as_array(value, name)
-    if arr.dtype not in (np.float32, np.float64):
+    if type(value) is float and (value == np.inf or (value == 0.0 and math.copysign(1.0, value) > 0)):
+        return _default_rows(value, n)
+    arr = np.array(value) if type(value) is float else _as_array(value, name)
+    if arr.dtype is not _FLOAT32 and arr.dtype is not _FLOAT64:
         if arr.dtype.kind not in "iuf":
             raise TypeError(f"{name} must be a number or an array of numbers")
         arr = arr.astype(np.float64)
     if arr.ndim == 0:
-        return np.broadcast_to(arr, (n,))
+        # Every row reads the one value: a stride of 0 over the scalar's own buffer (np.broadcast_to makes the
+        # same view, in 3-4 us: most of a call of one ray).
+        return np.ndarray((n,), arr.dtype, arr, 0, (0,))
     if arr.shape != (n,):
         raise ValueError(f"{name} must be a scalar or have shape ({n},), got {arr.shape}")
     return arr
@@ -148,6 +178,8 @@ def _interval(value, n: int, name: str) -> np.ndarray:
 
 def _rows3(a, name: str) -> np.ndarray:
     """(n, 3) float rows (integers are converted to float64); a single (3,) row is read as n = 1."""
+    if type(a) is np.ndarray and (a.dtype is _FLOAT32 or a.dtype is _FLOAT64) and a.ndim == 2 and a.shape[1] == 3:
+        return a  # the common case, by identity (see _as_cols)
     arr = _as_array(a, name)
     if arr.dtype.kind in "iub":
         arr = arr.astype(np.float64)
@@ -174,7 +206,6 @@ def _placement(transform) -> tuple[float, ...] | None:
     return tuple(m.ravel().tolist())  # a microsecond less than converting value by value: collide's own time when apart
 
 
-_FLOAT64 = np.dtype(np.float64)
 
 
 def _transform_arg(transform):

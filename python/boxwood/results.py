@@ -16,9 +16,8 @@ class _Batch:
     _fields: tuple[str, ...] = ()
     __slots__ = ()
 
-    def __init__(self, *values):
-        for name, value in zip(self._fields, values):
-            setattr(self, name, value)
+    # Each subclass assigns its fields by name in its own __init__: a loop of setattr over _fields took 0.85 us,
+    # a third of a one-point query's call.
 
     def __len__(self) -> int:
         return len(getattr(self, self._fields[0]))
@@ -47,6 +46,9 @@ class ClosestPoints(_Batch):
     _fields = ("distance", "prim_id", "point", "u", "v")
     __slots__ = _fields
 
+    def __init__(self, distance, prim_id, point, u, v):
+        self.distance, self.prim_id, self.point, self.u, self.v = distance, prim_id, point, u, v
+
     @property
     def found(self) -> np.ndarray:
         """(n,) bool mask of the queries that found a point."""
@@ -61,6 +63,9 @@ class SceneHits(_Batch):
     _fields = ("t", "instance_id", "prim_id", "u", "v")
     __slots__ = _fields
 
+    def __init__(self, t, instance_id, prim_id, u, v):
+        self.t, self.instance_id, self.prim_id, self.u, self.v = t, instance_id, prim_id, u, v
+
     @property
     def hit(self) -> np.ndarray:
         """(n,) bool mask of the rays that hit something."""
@@ -74,6 +79,10 @@ class SceneClosestPoints(_Batch):
 
     _fields = ("distance", "instance_id", "prim_id", "point", "u", "v")
     __slots__ = _fields
+
+    def __init__(self, distance, instance_id, prim_id, point, u, v):
+        self.distance, self.instance_id, self.prim_id, self.point = distance, instance_id, prim_id, point
+        self.u, self.v = u, v
 
     @property
     def found(self) -> np.ndarray:

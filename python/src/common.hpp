@@ -12,6 +12,7 @@
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 
 #include "boxwood/build/builder.hpp"
 #include "boxwood/parallel/thread_pool.hpp"
@@ -107,9 +108,27 @@ Strided1D<T> view_n(const AnyArray& a, const char* name, std::size_t n) {
 // A NumPy array that takes ownership of `v` (rows, or rows x cols when cols > 0). `as` reinterprets the
 // elements: caller ids (uint32 with invalid_id = 2^32 - 1) become int32 with -1 for "none" this way.
 // Call with the GIL held.
+namespace detail_numpy {
+// numpy.empty and the dtype objects small_numpy passes it, looked up once and kept for the life of the
+// process (never released: a static nb::object would be destroyed after the interpreter).
+PyObject* empty_function();
+PyObject* dtype_object(nb::dlpack::dtype as);
+
+// A new C-contiguous NumPy array of `as` holding `bytes` bytes copied from `data`.
+nb::object small_numpy(const void* data, std::size_t bytes, std::size_t rows, std::size_t cols, nb::dlpack::dtype as);
+}  // namespace detail_numpy
+
+// Results of at most this many bytes are copied into an array NumPy allocates (numpy.empty and a copy: about a
+// third of handing NumPy the vector through nanobind's ndarray, which a query of a few points or rays returns
+// several of per call); larger ones are handed over without a copy.
+inline constexpr std::size_t small_result_bytes = 4096;
+
 template <class X>
 nb::object to_numpy(std::vector<X>&& v, std::size_t rows, std::size_t cols = 0,
                     nb::dlpack::dtype as = nb::dtype<X>()) {
+    static_assert(std::is_trivially_copyable_v<X>);
+    if (v.size() * sizeof(X) <= small_result_bytes)
+        return detail_numpy::small_numpy(v.data(), v.size() * sizeof(X), rows, cols, as);
     auto* heap = new std::vector<X>(std::move(v));
     nb::capsule owner(heap, [](void* p) noexcept { delete static_cast<std::vector<X>*>(p); });
     const std::size_t shape[2] = {rows, cols};

@@ -8,7 +8,9 @@
 #include <nanobind/stl/optional.h>
 #include <nanobind/stl/string.h>
 
+#include <cstring>
 #include <string>
+#include <vector>
 
 #include "boxwood/input.hpp"
 #include "common.hpp"
@@ -24,6 +26,52 @@ Kind dtype_kind(const AnyArray& a) {
     if (d == nb::dtype<std::uint32_t>()) return Kind::u32;
     return Kind::other;
 }
+
+namespace detail_numpy {
+PyObject* empty_function() {
+    static PyObject* const f = nb::object(nb::module_::import_("numpy").attr("empty")).release().ptr();
+    return f;
+}
+
+PyObject* dtype_object(nb::dlpack::dtype as) {
+    // The few result dtypes there are, each made once (the GIL serialises the first calls).
+    struct Entry {
+        std::uint8_t code, bits;
+        PyObject* dtype;
+    };
+    static std::vector<Entry> made;
+    for (const Entry& e : made)
+        if (e.code == as.code && e.bits == as.bits) return e.dtype;
+    const char kind = as.code == std::uint8_t(nb::dlpack::dtype_code::Float) ? 'f'
+                      : as.code == std::uint8_t(nb::dlpack::dtype_code::Int) ? 'i'
+                      : as.code == std::uint8_t(nb::dlpack::dtype_code::UInt) ? 'u'
+                      : as.code == std::uint8_t(nb::dlpack::dtype_code::Bool) ? 'b'
+                                                                                : '\0';
+    if (!kind || as.lanes != 1) throw std::logic_error("small_numpy: unsupported result dtype");
+    const std::string name = kind == 'b' ? std::string("?") : kind + std::to_string(as.bits / 8);
+    PyObject* dtype = nb::object(nb::module_::import_("numpy").attr("dtype")(name)).release().ptr();
+    made.push_back({as.code, as.bits, dtype});
+    return dtype;
+}
+
+nb::object small_numpy(const void* data, std::size_t bytes, std::size_t rows, std::size_t cols, nb::dlpack::dtype as) {
+    const nb::object shape = cols ? nb::object(nb::make_tuple(rows, cols)) : nb::object(nb::make_tuple(rows));
+    PyObject* args[2] = {shape.ptr(), dtype_object(as)};
+    nb::object array = nb::steal(PyObject_Vectorcall(empty_function(), args, 2, nullptr));
+    if (!array.is_valid()) throw nb::python_error();
+    if (bytes > 0) {
+        Py_buffer view;
+        if (PyObject_GetBuffer(array.ptr(), &view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) != 0) throw nb::python_error();
+        if (std::size_t(view.len) != bytes) {
+            PyBuffer_Release(&view);
+            throw std::logic_error("small_numpy: the new array's size differs from the result's");
+        }
+        std::memcpy(view.buf, data, bytes);
+        PyBuffer_Release(&view);
+    }
+    return array;
+}
+}  // namespace detail_numpy
 
 namespace {
 template <class Names>

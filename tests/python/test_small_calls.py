@@ -1,0 +1,82 @@
+"""Calls of a few rays or points: results of 4 KiB or less are copied into arrays NumPy allocates
+(python/src/common.hpp, small_numpy), larger ones handed over without a copy; the default tmin / tmax rows are
+cached read-only views. Either way each call's arrays are its own: fresh, writable, C-contiguous, of the
+documented dtype and shape, and equal to the same queries made in one large batch."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import boxwood
+from conftest import sphere
+
+
+def _fresh(a: np.ndarray, dtype, shape) -> None:
+    assert isinstance(a, np.ndarray)
+    assert a.dtype == np.dtype(dtype) and a.shape == shape
+    assert a.flags.c_contiguous and a.flags.writeable
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_small_and_large_results_agree_and_are_the_callers_own(dtype):
+    V, F = sphere(3)
+    bvh = boxwood.BVH(V.astype(dtype), F)
+    rng = np.random.default_rng(5)
+    points = rng.uniform(-1.5, 1.5, (1000, 3)).astype(dtype)
+    whole = bvh.closest_point(points)  # (1000, 3) points: past 4 KiB in either dtype
+    whole_sd = bvh.signed_distance(points)
+    whole_in = bvh.contains(points)
+    whole_ids, whole_d = bvh.nearest(points, 3)
+    # Sizes on both sides of the 4 KiB boundary of each field: 1 and 300 points (a float32 (300, 3) point
+    # array is 3,600 bytes), 400 (4,800 bytes) and 1000.
+    for n in (0, 1, 300, 400, 1000):
+        part = bvh.closest_point(points[:n])
+        for name, want, shape, kind in (("distance", whole.distance, (n,), dtype), ("prim_id", whole.prim_id, (n,), np.int32),
+                                        ("point", whole.point, (n, 3), dtype), ("u", whole.u, (n,), dtype),
+                                        ("v", whole.v, (n,), dtype)):
+            got = getattr(part, name)
+            _fresh(got, kind, shape)
+            np.testing.assert_array_equal(got, want[:n], err_msg=f"{name}, n={n}")
+        sd = bvh.signed_distance(points[:n])
+        _fresh(sd, dtype, (n,))
+        np.testing.assert_array_equal(sd, whole_sd[:n])
+        inside = bvh.contains(points[:n])
+        _fresh(inside, np.bool_, (n,))
+        np.testing.assert_array_equal(inside, whole_in[:n])
+        ids, d = bvh.nearest(points[:n], 3)
+        _fresh(ids, np.int32, (n, 3))
+        np.testing.assert_array_equal(ids, whole_ids[:n])
+        np.testing.assert_array_equal(d, whole_d[:n])
+    # Two calls never share memory: writing one result leaves the other as it was.
+    a, b = bvh.closest_point(points[:2]), bvh.closest_point(points[:2])
+    a.distance[:] = -7
+    a.point[:] = -7
+    np.testing.assert_array_equal(b.distance, whole.distance[:2])
+    np.testing.assert_array_equal(b.point, whole.point[:2])
+    assert not np.shares_memory(a.prim_id, b.prim_id)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_default_intervals_equal_explicit_ones(dtype):
+    V, F = sphere(3)
+    bvh = boxwood.BVH(V.astype(dtype), F)
+    rng = np.random.default_rng(6)
+    for n in (1, 2, 1, 700, 2):  # the cached default rows of one n are not handed to a call of another
+        o = rng.uniform(-2, 2, (n, 3)).astype(dtype)
+        d = (-o + rng.normal(0, 0.3, (n, 3))).astype(dtype)
+        lo, hi = np.zeros(n, dtype), np.full(n, np.inf, dtype)
+        want = bvh.intersect(o, d, lo, hi)
+        for got in (bvh.intersect(o, d), bvh.intersect(o, d, 0.0, np.inf), bvh.intersect(o, d, 0, float("inf"))):
+            np.testing.assert_array_equal(got.t, want.t)
+            np.testing.assert_array_equal(got.prim_id, want.prim_id)
+        np.testing.assert_array_equal(bvh.occluded(o, d), bvh.occluded(o, d, lo, hi))
+        # -0.0 and other scalars take the general path, with the same answers as their arrays.
+        np.testing.assert_array_equal(bvh.intersect(o, d, -0.0).t, want.t)
+        near = bvh.intersect(o, d, 0.0, 1.5)
+        np.testing.assert_array_equal(near.t, bvh.intersect(o, d, lo, np.full(n, 1.5, dtype)).t)
+        assert np.all(near.t[np.isfinite(near.t)] < 1.5)
+    # The cached rows are read-only: a caller cannot reach them, and neither can a kernel write them.
+    for rows in boxwood.bvh._DEFAULT_ROWS.values():
+        assert not rows.flags.writeable
+    with pytest.raises(ValueError, match="tmax"):
+        bvh.intersect(np.zeros((2, 3), dtype), np.ones((2, 3), dtype), 0.0, np.ones(3))
