@@ -21,6 +21,17 @@ def shared_mesh_names() -> list[str]:
     return [r.split("\t")[0] for r in rows if r.strip()]
 
 
+def open3d_or_skip():
+    """open3d when it imports; a missing open3d fails under CI (it is in scripts/requirements.txt)."""
+    try:
+        import open3d
+    except ImportError as error:
+        if os.environ.get("CI"):
+            pytest.fail(f"open3d must import under CI: {error}")
+        pytest.skip(f"open3d not importable: {error}")
+    return open3d
+
+
 def load_shared(name: str):
     """(V float32, F int32) of a shared mesh; skips when absent locally, fails naming it under CI."""
     import trimesh

@@ -2,25 +2,13 @@
 read-only and strided arrays, float64 precision."""
 from __future__ import annotations
 
-import os
 
 import numpy as np
 import pytest
 
 import boxwood
 from boxwood.bvh import _as_n3
-from conftest import GENERATED, oracle, random_rays
-
-
-def _open3d():
-    """open3d when it imports; a missing open3d fails under CI (it is in scripts/requirements.txt)."""
-    try:
-        import open3d
-    except ImportError as error:
-        if os.environ.get("CI"):
-            pytest.fail(f"open3d must import under CI: {error}")
-        pytest.skip(f"open3d not importable: {error}")
-    return open3d
+from conftest import GENERATED, open3d_or_skip, oracle, random_rays
 
 
 def _same_hits(a, b):
@@ -43,7 +31,7 @@ def test_from_trimesh_matches_the_arrays():
 
 
 def test_from_open3d_legacy_and_tensor_meshes():
-    o3d = _open3d()
+    o3d = open3d_or_skip()
     legacy = o3d.geometry.TriangleMesh.create_sphere(radius=1.0, resolution=12)
     V, F = np.asarray(legacy.vertices), np.asarray(legacy.triangles)
     o, d = random_rays(V.astype(np.float32), 300, seed=3)
@@ -60,7 +48,7 @@ def test_from_open3d_legacy_and_tensor_meshes():
 
 def test_open3d_raycasting_scene_agrees():
     """The same (n, 6) rays through Open3D's RaycastingScene and boxwood: same hits, same distances."""
-    o3d = _open3d()
+    o3d = open3d_or_skip()
     legacy = o3d.geometry.TriangleMesh.create_torus()
     tensor = o3d.t.geometry.TriangleMesh.from_legacy(legacy)
     scene = o3d.t.geometry.RaycastingScene()
