@@ -2,7 +2,6 @@
 read-only and strided arrays, float64 precision."""
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 
