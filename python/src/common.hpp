@@ -40,9 +40,76 @@ BatchOptions batch_options(nb::handle threads, const std::string& ray_order);
 
 // ---- input arrays ----
 
-using AnyArray = nb::ndarray<nb::ro, nb::device::cpu>;
+// An array argument read through the buffer protocol: NumPy answers PyObject_GetBuffer in a fraction of the time
+// nanobind's ndarray import takes (DLPack: __dlpack__ called with keywords, a capsule, reference counts), which
+// was most of a call of one ray (five to eight array arguments). Objects without a usable buffer (DLPack-only
+// producers, byte-swapped or oddly strided views) go through nb::ndarray as before. The interface is the
+// nb::ndarray one the bindings read: ndim, shape, stride (in elements), data, itemsize, dtype.
+class BufferArray {
+public:
+    BufferArray() = default;
+    BufferArray(const BufferArray&) = delete;
+    BufferArray& operator=(const BufferArray&) = delete;
+    BufferArray(BufferArray&& o) noexcept : view_(o.view_), held_(o.held_), dtype_(o.dtype_), array_(std::move(o.array_)) {
+        o.held_ = false;
+    }
+    BufferArray& operator=(BufferArray&& o) noexcept {
+        if (this != &o) {
+            release();
+            view_ = o.view_, held_ = o.held_, dtype_ = o.dtype_, array_ = std::move(o.array_);
+            o.held_ = false;
+        }
+        return *this;
+    }
+    ~BufferArray() { release(); }
+
+    // Reads `src` (writable: asks for a writable buffer). False when it is not an array either way.
+    bool acquire(nb::handle src, bool writable, std::uint8_t flags, nb::detail::cleanup_list* cleanup) noexcept;
+
+    [[nodiscard]] std::size_t ndim() const { return held_ ? std::size_t(view_.ndim) : array_.ndim(); }
+    [[nodiscard]] std::size_t shape(std::size_t i) const { return held_ ? std::size_t(view_.shape[i]) : array_.shape(i); }
+    [[nodiscard]] std::int64_t stride(std::size_t i) const {
+        return held_ ? std::int64_t(view_.strides[i] / view_.itemsize) : array_.stride(i);
+    }
+    [[nodiscard]] const void* data() const { return held_ ? view_.buf : array_.data(); }
+    [[nodiscard]] void* mutable_data() const { return held_ ? view_.buf : const_cast<void*>(array_.data()); }
+    [[nodiscard]] std::size_t itemsize() const { return held_ ? std::size_t(view_.itemsize) : array_.itemsize(); }
+    [[nodiscard]] nb::dlpack::dtype dtype() const { return held_ ? dtype_ : array_.dtype(); }
+    [[nodiscard]] std::size_t size() const {
+        std::size_t n = 1;
+        for (std::size_t i = 0; i < ndim(); ++i) n *= shape(i);
+        return n;
+    }
+
+private:
+    void release() noexcept {
+        if (held_) PyBuffer_Release(&view_);
+        held_ = false;
+    }
+    Py_buffer view_{};
+    bool held_ = false;
+    nb::dlpack::dtype dtype_{};
+    nb::ndarray<nb::ro, nb::device::cpu> array_;
+};
+using AnyArray = BufferArray;
+
+// A writable, C-contiguous 1-D output array of T (the Python layer allocates it, or checks the caller's).
 template <class T>
-using Out1D = nb::ndarray<T, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+class Out1D {
+public:
+    bool acquire(nb::handle src, std::uint8_t flags, nb::detail::cleanup_list* cleanup) noexcept {
+        if (!array_.acquire(src, true, flags, cleanup)) return false;
+        const nb::dlpack::dtype want = nb::dtype<T>();
+        return array_.ndim() == 1 && array_.dtype() == want && array_.itemsize() == sizeof(T) &&
+               (array_.shape(0) <= 1 || array_.stride(0) == 1);
+    }
+    [[nodiscard]] std::size_t shape(std::size_t) const { return array_.shape(0); }
+    [[nodiscard]] std::size_t size() const { return array_.shape(0); }
+    [[nodiscard]] T* data() const { return static_cast<T*>(array_.mutable_data()); }
+
+private:
+    BufferArray array_;
+};
 template <class T>
 using OutN3 = nb::ndarray<T, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu>;
 
@@ -162,3 +229,21 @@ void register_scene(nb::module_& m);         // SceneF32, SceneF64 (scene.cpp)
 void register_dynamic_tree(nb::module_& m);  // DynamicTree (dynamic_tree.cpp)
 
 }  // namespace boxwood::python
+
+// nanobind argument casters for the two array types above.
+namespace nanobind::detail {
+template <>
+struct type_caster<boxwood::python::BufferArray> {
+    NB_TYPE_CASTER(boxwood::python::BufferArray, const_name("numpy.ndarray"))
+    bool from_python(handle src, uint8_t flags, cleanup_list* cleanup) noexcept {
+        return value.acquire(src, false, flags, cleanup);
+    }
+    static handle from_cpp(const boxwood::python::BufferArray&, rv_policy, cleanup_list*) noexcept { return {}; }
+};
+template <class T>
+struct type_caster<boxwood::python::Out1D<T>> {
+    NB_TYPE_CASTER(boxwood::python::Out1D<T>, const_name("numpy.ndarray"))
+    bool from_python(handle src, uint8_t flags, cleanup_list* cleanup) noexcept { return value.acquire(src, flags, cleanup); }
+    static handle from_cpp(const boxwood::python::Out1D<T>&, rv_policy, cleanup_list*) noexcept { return {}; }
+};
+}  // namespace nanobind::detail

@@ -8,6 +8,7 @@
 #include <nanobind/stl/optional.h>
 #include <nanobind/stl/string.h>
 
+#include <bit>
 #include <cstring>
 #include <string>
 #include <vector>
@@ -25,6 +26,48 @@ Kind dtype_kind(const AnyArray& a) {
     if (d == nb::dtype<std::int64_t>()) return Kind::i64;
     if (d == nb::dtype<std::uint32_t>()) return Kind::u32;
     return Kind::other;
+}
+
+namespace {
+// The DLPack dtype of a buffer's format, for the native byte order and the plain scalar formats; false otherwise.
+bool buffer_dtype(const Py_buffer& v, nb::dlpack::dtype& out) {
+    static_assert(std::endian::native == std::endian::little, "'<' is read as the native order");
+    const char* f = v.format ? v.format : "B";
+    if (*f == '@' || *f == '=' || *f == '<') ++f;
+    if (f[0] == '\0' || f[1] != '\0') return false;  // '>' / '!', structs, sub-arrays
+    using C = nb::dlpack::dtype_code;
+    C code;
+    switch (*f) {
+        case 'e': case 'f': case 'd': code = C::Float; break;
+        case 'b': case 'h': case 'i': case 'l': case 'q': code = C::Int; break;
+        case 'B': case 'H': case 'I': case 'L': case 'Q': code = C::UInt; break;
+        case '?': code = C::Bool; break;
+        default: return false;
+    }
+    out = nb::dlpack::dtype{std::uint8_t(code), std::uint8_t(8 * v.itemsize), 1};
+    return true;
+}
+}  // namespace
+
+bool BufferArray::acquire(nb::handle src, bool writable, std::uint8_t flags, nb::detail::cleanup_list* cleanup) noexcept {
+    release();
+    array_ = {};
+    if (PyObject_CheckBuffer(src.ptr())) {
+        if (PyObject_GetBuffer(src.ptr(), &view_, PyBUF_RECORDS_RO | (writable ? PyBUF_WRITABLE : 0)) == 0) {
+            held_ = true;
+            bool usable = view_.itemsize > 0 && buffer_dtype(view_, dtype_) && (view_.ndim == 0 || view_.strides);
+            for (int i = 0; usable && i < view_.ndim; ++i) usable = view_.strides[i] % view_.itemsize == 0;
+            if (usable) return true;
+            release();
+        } else {
+            PyErr_Clear();
+        }
+    }
+    if (writable) return false;  // outputs are NumPy arrays the Python layer made or checked
+    nb::detail::make_caster<nb::ndarray<nb::ro, nb::device::cpu>> caster;
+    if (!caster.from_python(src, flags, cleanup)) return false;
+    array_ = std::move(caster.value);
+    return true;
 }
 
 namespace detail_numpy {

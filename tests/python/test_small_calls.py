@@ -80,3 +80,52 @@ def test_default_intervals_equal_explicit_ones(dtype):
         assert not rows.flags.writeable
     with pytest.raises(ValueError, match="tmax"):
         bvh.intersect(np.zeros((2, 3), dtype), np.ones((2, 3), dtype), 0.0, np.ones(3))
+
+
+class _DLPackOnly:
+    """An array that offers DLPack and no buffer (as some tensor types do)."""
+
+    def __init__(self, a: np.ndarray):
+        self._a = a
+
+    def __dlpack__(self, **kwargs):
+        return self._a.__dlpack__(**kwargs)
+
+    def __dlpack_device__(self):
+        return self._a.__dlpack_device__()
+
+
+def test_the_core_reads_buffers_and_dlpack_alike_and_refuses_what_it_cannot_read():
+    V, F = sphere(2)
+    bvh = boxwood.BVH(V.astype(np.float32), F)
+    rng = np.random.default_rng(7)
+    o = rng.uniform(-2, 2, (50, 3)).astype(np.float32)
+    d = (-o).astype(np.float32)
+    lo, hi = np.zeros(50, np.float32), np.full(50, np.inf, np.float32)
+
+    def trace(*rays):
+        t, u, v, prim = np.empty(50, np.float32), np.empty(50, np.float32), np.empty(50, np.float32), np.empty(50, np.int32)
+        bvh._impl.intersect(*rays, t, prim, u, v, 1, None, None, None, "input")
+        return t, prim
+
+    want = trace(o, d, lo, hi)
+    assert np.all(want[1] >= 0)  # every ray aims at the sphere's centre
+    # Strided and Fortran-ordered views through the buffer protocol, DLPack-only objects through nb::ndarray.
+    wide = np.zeros((50, 7), np.float32)
+    wide[:, 2:5] = o
+    for rays in ((wide[:, 2:5], d, lo, hi), (np.asfortranarray(o), d, lo, hi), (_DLPackOnly(o), _DLPackOnly(d), lo, hi),
+                 (o.astype(np.float64), d, lo.astype(np.float64), hi)):
+        got = trace(*rays)
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+    # A byte-swapped view is refused (neither reader takes it), never misread.
+    with pytest.raises(TypeError):
+        trace(o.astype(">f4"), d, lo, hi)
+    # Outputs must be writable arrays of the tree's dtype, 1-D and contiguous.
+    t, u, v, prim = np.empty(50, np.float32), np.empty(50, np.float32), np.empty(50, np.float32), np.empty(50, np.int32)
+    for bad_t in (np.empty(50, np.float64), np.empty(100, np.float32)[::2], np.empty((50, 1), np.float32)):
+        with pytest.raises(TypeError):
+            bvh._impl.intersect(o, d, lo, hi, bad_t, prim, u, v, 1, None, None, None, "input")
+    t.flags.writeable = False
+    with pytest.raises(TypeError):
+        bvh._impl.intersect(o, d, lo, hi, t, prim, u, v, 1, None, None, None, "input")
