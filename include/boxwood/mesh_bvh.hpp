@@ -170,7 +170,7 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, 
     };
     if (sort_batch<T>(options.order, count, ray_at, scene, tree_bytes)) {
         const ScratchArray<std::uint32_t> order = sort_rays<T>(count, ray_at, scene, pool, options.threads);
-        for_sorted_blocks<T>(count, ray_at, order.data(), pool, options.threads, options.chunk,
+        for_sorted_blocks<T>(count, ray_at, order.data(), pool, options.threads, options.chunk_for(count),
                              [&](const std::uint32_t* index, const Ray<T>* rays, std::size_t n) {
             Result out[ray_order_block];
             bool good[ray_order_block];
@@ -188,7 +188,7 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, 
                 if (good[k]) write(std::size_t(index[k]), rays[k], out[k]);
         });
     } else {
-        parallel_for(pool, 0, count, options.chunk, [&](std::size_t b, std::size_t e) {
+        parallel_for(pool, 0, count, options.chunk_for(count, packets), [&](std::size_t b, std::size_t e) {
             HybridChoice hybrid;  // per chunk, so that the choice does not depend on the thread count
             for_each_group(b, e, packets, [&](std::size_t i) {
                 // A packet is only ever made of good rays (make_packet checks them in lanes), so the rays of a

@@ -257,7 +257,7 @@ public:
                                               intersect_batch(r, h, pool, o, mask, c);
                                           }))
             return;
-        parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
+        parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size()), [&](std::size_t b, std::size_t e) {
             for (std::size_t i = b; i < e; ++i) {
                 if (!counters.empty()) counters[i] = {};
                 hits[i] = intersect(rays[i], mask, counters.empty() ? nullptr : &counters[i]);
@@ -273,7 +273,7 @@ public:
                                               occluded_batch(r, o_, pool, o, mask);
                                           }))
             return;
-        parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
+        parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size()), [&](std::size_t b, std::size_t e) {
             for (std::size_t i = b; i < e; ++i) result[i] = occluded(rays[i], mask);
         }, options.threads);
     }
@@ -282,7 +282,7 @@ public:
                              std::uint32_t mask = all_masks) const {
         check_batch(points.size(), out.size(), 0, "closest_point_batch");
         check_committed();
-        parallel_for(pool, 0, points.size(), options.chunk, [&](std::size_t b, std::size_t e) {
+        parallel_for(pool, 0, points.size(), options.chunk_for(points.size()), [&](std::size_t b, std::size_t e) {
             for (std::size_t i = b; i < e; ++i) out[i] = closest_point(points[i], max_distance, mask);
         }, options.threads);
     }

@@ -327,7 +327,7 @@ void intersect_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> r
         hits[i] = {};
         if (!bvh.empty()) kernel(bvh.nodes.data(), bvh.blocks.data(), rays[i], hits[i], c);
     };
-    parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
+    parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size(), spread >= 0.0f), [&](std::size_t b, std::size_t e) {
         [[maybe_unused]] HybridChoice hybrid(isa);  // per chunk (packet.hpp)
         for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
             if constexpr (std::is_same_v<Node, WideNode<8>>) {
@@ -363,7 +363,7 @@ void occluded_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> ra
         Hit<float> unused;
         result[i] = !bvh.empty() && kernel(bvh.nodes.data(), bvh.blocks.data(), rays[i], unused, c);
     };
-    parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
+    parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size(), spread >= 0.0f), [&](std::size_t b, std::size_t e) {
         [[maybe_unused]] HybridChoice hybrid(isa);  // per chunk (packet.hpp)
         for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
             if constexpr (std::is_same_v<Node, WideNode<8>>) {

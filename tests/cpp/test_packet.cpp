@@ -647,3 +647,44 @@ TEST_F(PacketTest, SharedMeshesCameraRaysEqualSingleRays) {
 }
 
 }  // namespace
+
+TEST(BatchChunks, TheCallersChunkOrTheAutomaticOne) {
+    EXPECT_EQ(BatchOptions{}.chunk_for(100), 256u);
+    EXPECT_EQ(BatchOptions{}.chunk_for(65535, true), 256u);
+    EXPECT_EQ(BatchOptions{}.chunk_for(65536, true), 1024u);
+    EXPECT_EQ(BatchOptions{}.chunk_for(1 << 20, false), 256u);
+    EXPECT_EQ(BatchOptions{.chunk = 64}.chunk_for(1 << 20, true), 64u);
+}
+
+// A batch past 65,536 rays takes chunks of 1024 on the packet path: the same hits as chunks of 256 and as
+// every ray alone, on 1 and 2 threads.
+TEST_F(PacketTest, LargeBatchesGiveTheSameResultsWhateverTheChunk) {
+    const auto tris = spheres_and_soup(5);
+    const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+    std::vector<Ray<float>> rays = camera_rays({0, 0, -18}, {0, 0, 0}, 256, 200, 0.7f);
+    std::mt19937 rng(10);
+    std::normal_distribution<float> g;
+    while (rays.size() < 70001) rays.push_back({{g(rng) * 5, g(rng) * 5, g(rng) * 5}, 0.0f, {g(rng), g(rng), g(rng)}, inf});
+    ASSERT_GE(BatchOptions{}.chunk_for(rays.size(), true), 1024u);
+    ThreadPool pool(2);
+    std::vector<Hit<float>> alone(rays.size());
+    intersect_batch(mesh, std::span<const Ray<float>>(rays), std::span<Hit<float>>(alone), &pool,
+                    BatchOptions{.packets = false, .order = RayOrder::input});
+    std::size_t found = 0;
+    for (const Hit<float>& h : alone) found += h.found();
+    EXPECT_GT(found, rays.size() / 10);
+    for (std::size_t threads : {1u, 2u}) {
+        for (std::size_t chunk : {0u, 256u}) {
+            const BatchOptions options{.threads = threads, .chunk = chunk, .order = RayOrder::input};
+            std::vector<Hit<float>> got(rays.size());
+            intersect_each(mesh, rays.size(), [&](std::size_t i) { return rays[i]; },
+                           [&](std::size_t i, const Ray<float>&, const Hit<float>& h) { got[i] = h; }, &pool, options);
+            for (std::size_t i = 0; i < rays.size(); ++i) {
+                ASSERT_EQ(got[i].found(), alone[i].found()) << "ray " << i << ", chunk " << chunk;
+                if (got[i].found()) {
+                    ASSERT_EQ(got[i].t, alone[i].t) << "ray " << i << ", chunk " << chunk;
+                }
+            }
+        }
+    }
+}

@@ -116,7 +116,7 @@ void overlap_sphere_into(const MeshBvh<T>& mesh, const Vec3<T>& centre, T radius
 // in query order (deterministic whatever the thread count).
 template <class Query>
 [[nodiscard]] OverlapIds overlap_batch(std::size_t n, Query&& query, ThreadPool* pool, const BatchOptions& options) {
-    const std::size_t chunk = std::max<std::size_t>(1, options.chunk);
+    const std::size_t chunk = options.chunk_for(n);
     const std::size_t chunks = (n + chunk - 1) / chunk;
     std::vector<std::vector<std::uint32_t>> chunk_ids(chunks);
     OverlapIds out;

@@ -100,7 +100,7 @@ void for_each_point_chunk(std::span<const Vec3<T>> points, ThreadPool* pool, con
     // The sort keeps to the caller alone when the batch does.
     const std::vector<std::uint32_t> order = morton_point_order(points, options.threads == 1 ? nullptr : pool);
     const std::uint32_t* o = order.empty() ? nullptr : order.data();
-    parallel_for(pool, 0, points.size(), options.chunk, [&](std::size_t b, std::size_t e) { chunk(PointChunk{o, b, e}); },
+    parallel_for(pool, 0, points.size(), options.chunk_for(points.size()), [&](std::size_t b, std::size_t e) { chunk(PointChunk{o, b, e}); },
                  options.threads);
 }
 

@@ -89,7 +89,7 @@ template <class T>
 [[nodiscard]] RayHits<T> intersect_all_batch(const MeshBvh<T>& mesh, std::span<const Ray<T>> rays,
                                              std::size_t max_hits, ThreadPool* pool,
                                              const BatchOptions& options = {}) {
-    const std::size_t n = rays.size(), chunk = std::max<std::size_t>(1, options.chunk);
+    const std::size_t n = rays.size(), chunk = options.chunk_for(n);
     RayHits<T> out;
     out.offsets.assign(n + 1, 0);
     out.total.assign(n, 0);

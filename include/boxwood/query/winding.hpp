@@ -536,7 +536,7 @@ void winding_number_batch(const MeshBvh<T>& mesh, const WindingData<T>& data, st
     if (out.size() != points.size())
         throw std::invalid_argument("winding_number_batch: out must have one entry per point");
     detail::check_winding(mesh, data, config);
-    parallel_for(pool, 0, points.size(), options.chunk, [&](std::size_t b, std::size_t e) {
+    parallel_for(pool, 0, points.size(), options.chunk_for(points.size()), [&](std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i) out[i] = winding_number(mesh, data, points[i], config);
     }, options.threads);
 }

@@ -20,9 +20,23 @@ namespace boxwood {
 // rays); the results are the same either way, each at its ray's index.
 struct BatchOptions {
     std::size_t threads = 0;
-    std::size_t chunk = 256;
+    // Rays (or points) per chunk; 0: automatic, chunk_for's choice.
+    std::size_t chunk = 0;
     bool packets = true;
     RayOrder order = RayOrder::automatic;
+
+    // The chunk of a batch of `count`: `chunk` when set, else 256, and on the packet path (`packet_path`:
+    // a float mesh's 8-wide tree with packets on) 1024 for batches of 65,536 rays or more. Each packet-path
+    // chunk walks its first groups together to learn whether the hybrid walk pays (traverse/packet.hpp,
+    // HybridChoice); on incoherent rays those walks can cost more than the same rays alone, and a chunk of 1024
+    // spreads them over four times the rays (diffuse rays, chunks of 256 against 1024 alternated in one process:
+    // 0-3% more rays per second on the dragon, the bunny, the armadillo, Crytek Sponza and the conference room,
+    // never fewer beyond 0.5%). The choice depends on the count alone, never on the threads, so neither do the
+    // results.
+    [[nodiscard]] std::size_t chunk_for(std::size_t count, bool packet_path = false) const {
+        if (chunk != 0) return chunk;
+        return packet_path && count >= 65536 ? 1024 : 256;
+    }
 };
 
 namespace detail {
@@ -41,7 +55,7 @@ bool batch_in_ray_order(std::span<const Ray<T>> rays, std::span<Result> results,
     inner.threads = 1;
     inner.order = RayOrder::input;
     inner.packets = false;
-    for_sorted_blocks<T>(rays.size(), ray_at, order.data(), pool, options.threads, options.chunk,
+    for_sorted_blocks<T>(rays.size(), ray_at, order.data(), pool, options.threads, options.chunk_for(rays.size()),
                          [&](const std::uint32_t* index, const Ray<T>* block, std::size_t n) {
         Result out[ray_order_block];
         TraversalCounters work[ray_order_block];
@@ -74,7 +88,7 @@ void intersect_batch(const BinaryBvh<T>& bvh, std::span<const Triangle<T>> tris,
                                                                intersect_batch(bvh, tris, r, h, pool, o, c);
                                                            }))
         return;
-    parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
+    parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size()), [&](std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i) {
             if (!counters.empty()) counters[i] = {};
             hits[i] = intersect(bvh, tris, rays[i], counters.empty() ? nullptr : &counters[i]);
@@ -94,7 +108,7 @@ void occluded_batch(const BinaryBvh<T>& bvh, std::span<const Triangle<T>> tris, 
                                                                occluded_batch(bvh, tris, r, o_, pool, o, c);
                                                            }))
         return;
-    parallel_for(pool, 0, rays.size(), options.chunk, [&](std::size_t b, std::size_t e) {
+    parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size()), [&](std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i) {
             if (!counters.empty()) counters[i] = {};
             result[i] = occluded(bvh, tris, rays[i], counters.empty() ? nullptr : &counters[i]);
