@@ -1,6 +1,7 @@
 """Shared fixtures: generated meshes, and the shared real meshes when present."""
 from __future__ import annotations
 
+import importlib
 import os
 from pathlib import Path
 
@@ -21,15 +22,16 @@ def shared_mesh_names() -> list[str]:
     return [r.split("\t")[0] for r in rows if r.strip()]
 
 
-def open3d_or_skip():
-    """open3d when it imports; a missing open3d fails under CI (it is in scripts/requirements.txt)."""
+def required_modules(*names: str):
+    """The named modules, imported (one, or a tuple of several). A missing one fails under CI, where
+    scripts/requirements.txt installs them all, and skips the test elsewhere."""
     try:
-        import open3d
+        modules = tuple(importlib.import_module(n) for n in names)
     except ImportError as error:
         if os.environ.get("CI"):
-            pytest.fail(f"open3d must import under CI: {error}")
-        pytest.skip(f"open3d not importable: {error}")
-    return open3d
+            pytest.fail(f"{', '.join(names)} must import under CI: {error}")
+        pytest.skip(f"{', '.join(names)} not importable: {error}")
+    return modules[0] if len(modules) == 1 else modules
 
 
 def load_shared(name: str):

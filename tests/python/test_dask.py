@@ -2,24 +2,15 @@
 worker however many blocks there are."""
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import pytest
 
 import boxwood
-from conftest import GENERATED, random_rays
+from conftest import GENERATED, random_rays, required_modules
 
 
 def _dask():
-    try:
-        import dask.array as da
-        import distributed
-    except ImportError as error:
-        if os.environ.get("CI"):
-            pytest.fail(f"dask and distributed must import under CI: {error}")
-        pytest.skip(f"dask not installed: {error}")
-    return da, distributed
+    return required_modules("dask.array", "distributed")
 
 
 def test_threaded_scheduler_matches_the_direct_call():

@@ -7,7 +7,7 @@ import pytest
 
 import boxwood
 from boxwood.bvh import _as_n3
-from conftest import GENERATED, open3d_or_skip, oracle, random_rays
+from conftest import GENERATED, oracle, random_rays, required_modules
 
 
 def _same_hits(a, b):
@@ -30,7 +30,7 @@ def test_from_trimesh_matches_the_arrays():
 
 
 def test_from_open3d_legacy_and_tensor_meshes():
-    o3d = open3d_or_skip()
+    o3d = required_modules("open3d")
     legacy = o3d.geometry.TriangleMesh.create_sphere(radius=1.0, resolution=12)
     V, F = np.asarray(legacy.vertices), np.asarray(legacy.triangles)
     o, d = random_rays(V.astype(np.float32), 300, seed=3)
@@ -47,7 +47,7 @@ def test_from_open3d_legacy_and_tensor_meshes():
 
 def test_open3d_raycasting_scene_agrees():
     """The same (n, 6) rays through Open3D's RaycastingScene and boxwood: same hits, same distances."""
-    o3d = open3d_or_skip()
+    o3d = required_modules("open3d")
     legacy = o3d.geometry.TriangleMesh.create_torus()
     tensor = o3d.t.geometry.TriangleMesh.from_legacy(legacy)
     scene = o3d.t.geometry.RaycastingScene()

@@ -7,14 +7,14 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import REPO, open3d_or_skip, sphere
+from conftest import REPO, required_modules, sphere
 
 sys.path.insert(0, str(REPO / "bench"))
 import small_calls  # noqa: E402
 
 
 def test_rows_are_checked_and_a_disagreement_stops_it():
-    open3d_or_skip()
+    required_modules("open3d")
     V, F = sphere(3)
     V = V.astype(np.float32)
     rows = small_calls.measure(V, F, [1, 5], repeats=1)
