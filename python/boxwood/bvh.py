@@ -142,27 +142,12 @@ def _as_n3(a, name: str, kinds: str) -> np.ndarray:
     return _as_cols(a, name, kinds, 3)
 
 
-# The (n,) views of the default tmin and tmax (0.0 and inf) for the last few n: a call of one ray spent a
-# microsecond making the two. Read-only: nothing outside this module sees them.
-_DEFAULT_ROWS: dict[tuple[float, int], np.ndarray] = {}
-
-
-def _default_rows(value: float, n: int) -> np.ndarray:
-    rows = _DEFAULT_ROWS.get((value, n))
-    if rows is None:
-        if len(_DEFAULT_ROWS) >= 32:
-            _DEFAULT_ROWS.clear()
-        base = np.array(value)
-        base.flags.writeable = False
-        rows = _DEFAULT_ROWS[(value, n)] = np.ndarray((n,), base.dtype, base, 0, (0,))
-    return rows
-
-
-def _interval(value, n: int, name: str) -> np.ndarray:
-    """tmin/tmax as an (n,) float array; a scalar is broadcast without copying."""
-    if type(value) is float and (value == np.inf or (value == 0.0 and math.copysign(1.0, value) > 0)):
-        return _default_rows(value, n)
-    arr = np.array(value) if type(value) is float else _as_array(value, name)
+def _interval(value, n: int, name: str) -> float | np.ndarray:
+    """tmin/tmax/radii for the core: a Python float as it is (the core reads it as every query's value), else an
+    (n,) float array; another scalar is broadcast without copying."""
+    if type(value) is float:
+        return value
+    arr = _as_array(value, name)
     if arr.dtype is not _FLOAT32 and arr.dtype is not _FLOAT64:
         if arr.dtype.kind not in "iuf":
             raise TypeError(f"{name} must be a number or an array of numbers")
@@ -188,7 +173,7 @@ def _rows3(a, name: str) -> np.ndarray:
     return _as_n3(arr, name, "f")
 
 
-def _radii(value, n: int) -> np.ndarray:
+def _radii(value, n: int) -> float | np.ndarray:
     return _interval(value, n, "radii")
 
 

@@ -113,6 +113,28 @@ private:
 template <class T>
 using OutN3 = nb::ndarray<T, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu>;
 
+// A per-query scalar argument (tmin, tmax, radii): a Python float, read as itself (the Python layer passes
+// scalars through, not a broadcast array: two array arguments fewer per ray call), or an array (BufferArray).
+class IntervalArg {
+public:
+    bool acquire(nb::handle src, std::uint8_t flags, nb::detail::cleanup_list* cleanup) noexcept {
+        scalar_ = PyFloat_CheckExact(src.ptr());
+        if (scalar_) {
+            value_ = PyFloat_AS_DOUBLE(src.ptr());
+            return true;
+        }
+        return array_.acquire(src, false, flags, cleanup);
+    }
+    [[nodiscard]] bool scalar() const { return scalar_; }
+    [[nodiscard]] const double* value() const { return &value_; }
+    [[nodiscard]] const BufferArray& array() const { return array_; }
+
+private:
+    bool scalar_ = false;
+    double value_ = 0.0;
+    BufferArray array_;
+};
+
 enum class Kind { f32, f64, i32, i64, u32, other };
 Kind dtype_kind(const AnyArray& a);
 
@@ -168,6 +190,12 @@ Strided1D<T> view_n(const AnyArray& a, const char* name, std::size_t n) {
     if (a.ndim() != 1 || a.shape(0) != n)
         throw nb::value_error((std::string(name) + " must have shape (n,) matching the rays").c_str());
     return {static_cast<const std::uint8_t*>(a.data()), a.stride(0) * std::int64_t(a.itemsize()), kind == Kind::f64};
+}
+// A scalar is every query's value (stride 0); an array must be (n,) as above.
+template <class T>
+Strided1D<T> view_n(const IntervalArg& a, const char* name, std::size_t n) {
+    if (a.scalar()) return {reinterpret_cast<const std::uint8_t*>(a.value()), 0, true};
+    return view_n<T>(a.array(), name, n);
 }
 
 // ---- results handed to NumPy without a copy ----
@@ -239,6 +267,12 @@ struct type_caster<boxwood::python::BufferArray> {
         return value.acquire(src, false, flags, cleanup);
     }
     static handle from_cpp(const boxwood::python::BufferArray&, rv_policy, cleanup_list*) noexcept { return {}; }
+};
+template <>
+struct type_caster<boxwood::python::IntervalArg> {
+    NB_TYPE_CASTER(boxwood::python::IntervalArg, const_name("float | numpy.ndarray"))
+    bool from_python(handle src, uint8_t flags, cleanup_list* cleanup) noexcept { return value.acquire(src, flags, cleanup); }
+    static handle from_cpp(const boxwood::python::IntervalArg&, rv_policy, cleanup_list*) noexcept { return {}; }
 };
 template <class T>
 struct type_caster<boxwood::python::Out1D<T>> {

@@ -349,7 +349,7 @@ public:
     }
 
     // Fills t, prim_id, u, v (and counters, points, normals when given) for each ray.
-    void intersect(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin, const AnyArray& tmax,
+    void intersect(const AnyArray& origins, const AnyArray& directions, const IntervalArg& tmin, const IntervalArg& tmax,
                    Out1D<T> t, Out1D<std::int32_t> prim, Out1D<T> u, Out1D<T> v, nb::handle threads,
                    nb::object counters, nb::object points, nb::object normals, const std::string& ray_order) {
         const BatchOptions options = batch_options(threads, ray_order);
@@ -402,7 +402,7 @@ public:
         });
     }
 
-    void occluded(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin, const AnyArray& tmax,
+    void occluded(const AnyArray& origins, const AnyArray& directions, const IntervalArg& tmin, const IntervalArg& tmax,
                   Out1D<bool> out, nb::handle threads, nb::object counters, const std::string& ray_order) {
         const BatchOptions options = batch_options(threads, ray_order);
         const std::shared_ptr<ThreadPool> lease = pool_lease();
@@ -643,8 +643,8 @@ public:
         f(r);
     }
 
-    static RayViews ray_views(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
-                              const AnyArray& tmax) {
+    static RayViews ray_views(const AnyArray& origins, const AnyArray& directions, const IntervalArg& tmin,
+                              const IntervalArg& tmax) {
         const auto o = view_n3<T>(origins, "origins", true);
         const auto d = view_n3<T>(directions, "directions", true);
         const std::size_t n = origins.shape(0);
@@ -653,8 +653,8 @@ public:
     }
 
     // The rays gathered into one array and checked, for the queries that take a span of rays.
-    static std::vector<Ray<T>> gather_rays(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
-                                           const AnyArray& tmax, ThreadPool& pool, std::size_t threads) {
+    static std::vector<Ray<T>> gather_rays(const AnyArray& origins, const AnyArray& directions, const IntervalArg& tmin,
+                                           const IntervalArg& tmax, ThreadPool& pool, std::size_t threads) {
         const RayViews views = ray_views(origins, directions, tmin, tmax);
         std::vector<Ray<T>> rays(views.size());
         nb::gil_scoped_release release;

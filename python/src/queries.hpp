@@ -254,7 +254,7 @@ nb::tuple overlap_box(const PyMeshBvh<T>& bvh, const AnyArray& lo, const AnyArra
 }
 
 template <class T>
-nb::tuple overlap_sphere(const PyMeshBvh<T>& bvh, const AnyArray& centers, const AnyArray& radii, nb::handle threads) {
+nb::tuple overlap_sphere(const PyMeshBvh<T>& bvh, const AnyArray& centers, const IntervalArg& radii, nb::handle threads) {
     const Lease lease(threads);
     const auto c = view_n3<T>(centers, "centers", true);
     const std::size_t n = centers.shape(0);
@@ -315,7 +315,7 @@ nb::object frustum(const PyMeshBvh<T>& bvh, std::optional<AnyArray> planes, std:
 
 template <class T>
 nb::tuple intersect_all(const PyMeshBvh<T>& bvh, const AnyArray& origins, const AnyArray& directions,
-                        const AnyArray& tmin, const AnyArray& tmax, long max_hits, nb::handle threads) {
+                        const IntervalArg& tmin, const IntervalArg& tmax, long max_hits, nb::handle threads) {
     if (max_hits < 0) throw nb::value_error("max_hits must be >= 0");
     const Lease lease(threads);
     const std::vector<Ray<T>> rays =

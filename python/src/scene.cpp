@@ -47,8 +47,8 @@ public:
     }
     std::size_t size() const { return scene_.size(); }
 
-    nb::tuple intersect(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
-                        const AnyArray& tmax, std::uint32_t mask, nb::handle threads, const std::string& ray_order) {
+    nb::tuple intersect(const AnyArray& origins, const AnyArray& directions, const IntervalArg& tmin,
+                        const IntervalArg& tmax, std::uint32_t mask, nb::handle threads, const std::string& ray_order) {
         const Lease lease(threads, ray_order);
         const std::vector<Ray<T>> rays =
             PyMeshBvh<T>::gather_rays(origins, directions, tmin, tmax, *lease.pool, lease.options.threads);
@@ -67,8 +67,8 @@ public:
                               ids_to_numpy(std::move(prim), n), to_numpy(std::move(u), n), to_numpy(std::move(v), n));
     }
 
-    nb::object occluded(const AnyArray& origins, const AnyArray& directions, const AnyArray& tmin,
-                        const AnyArray& tmax, std::uint32_t mask, nb::handle threads, const std::string& ray_order) {
+    nb::object occluded(const AnyArray& origins, const AnyArray& directions, const IntervalArg& tmin,
+                        const IntervalArg& tmax, std::uint32_t mask, nb::handle threads, const std::string& ray_order) {
         const Lease lease(threads, ray_order);
         const std::vector<Ray<T>> rays =
             PyMeshBvh<T>::gather_rays(origins, directions, tmin, tmax, *lease.pool, lease.options.threads);
@@ -119,7 +119,7 @@ public:
         return region(n, threads, [&](std::size_t i, auto& inst, auto& prim) { scene_.overlap_box(boxes[i], inst, prim, mask); });
     }
 
-    nb::tuple overlap_sphere(const AnyArray& centers, const AnyArray& radii, std::uint32_t mask, nb::handle threads) {
+    nb::tuple overlap_sphere(const AnyArray& centers, const IntervalArg& radii, std::uint32_t mask, nb::handle threads) {
         const auto c = view_n3<T>(centers, "centers", true);
         const std::size_t n = centers.shape(0);
         const Strided1D<T> r = view_n<T>(radii, "radii", n);

@@ -1,7 +1,7 @@
 """Calls of a few rays or points: results of 4 KiB or less are copied into arrays NumPy allocates
-(python/src/common.hpp, small_numpy), larger ones handed over without a copy; the default tmin / tmax rows are
-cached read-only views. Either way each call's arrays are its own: fresh, writable, C-contiguous, of the
-documented dtype and shape, and equal to the same queries made in one large batch."""
+(python/src/common.hpp, small_numpy), larger ones handed over without a copy; scalar tmin, tmax and radii reach
+the core as Python floats (IntervalArg). Either way each call's arrays are its own: fresh, writable,
+C-contiguous, of the documented dtype and shape, and equal to the same queries made in one large batch."""
 from __future__ import annotations
 
 import numpy as np
@@ -61,7 +61,7 @@ def test_default_intervals_equal_explicit_ones(dtype):
     V, F = sphere(3)
     bvh = boxwood.BVH(V.astype(dtype), F)
     rng = np.random.default_rng(6)
-    for n in (1, 2, 1, 700, 2):  # the cached default rows of one n are not handed to a call of another
+    for n in (1, 2, 1, 700, 2):
         o = rng.uniform(-2, 2, (n, 3)).astype(dtype)
         d = (-o + rng.normal(0, 0.3, (n, 3))).astype(dtype)
         lo, hi = np.zeros(n, dtype), np.full(n, np.inf, dtype)
@@ -70,16 +70,25 @@ def test_default_intervals_equal_explicit_ones(dtype):
             np.testing.assert_array_equal(got.t, want.t)
             np.testing.assert_array_equal(got.prim_id, want.prim_id)
         np.testing.assert_array_equal(bvh.occluded(o, d), bvh.occluded(o, d, lo, hi))
-        # -0.0 and other scalars take the general path, with the same answers as their arrays.
+        # Python floats go to the core as they are; NumPy scalars, ints and 0-d arrays as broadcast arrays.
         np.testing.assert_array_equal(bvh.intersect(o, d, -0.0).t, want.t)
+        for scalar in (np.float32(1.5), np.float64(1.5), np.array(1.5)):
+            np.testing.assert_array_equal(bvh.intersect(o, d, 0, scalar).t, bvh.intersect(o, d, 0.0, 1.5).t)
         near = bvh.intersect(o, d, 0.0, 1.5)
         np.testing.assert_array_equal(near.t, bvh.intersect(o, d, lo, np.full(n, 1.5, dtype)).t)
         assert np.all(near.t[np.isfinite(near.t)] < 1.5)
-    # The cached rows are read-only: a caller cannot reach them, and neither can a kernel write them.
-    for rows in boxwood.bvh._DEFAULT_ROWS.values():
-        assert not rows.flags.writeable
     with pytest.raises(ValueError, match="tmax"):
         bvh.intersect(np.zeros((2, 3), dtype), np.ones((2, 3), dtype), 0.0, np.ones(3))
+    with pytest.raises(ValueError, match="ray 0"):
+        bvh.intersect(np.zeros((2, 3), dtype), np.ones((2, 3), dtype), float("nan"))
+    # Radii likewise: a float, a NumPy scalar and an array give the same rows.
+    centers = rng.uniform(-1.2, 1.2, (40, 3)).astype(dtype)
+    want_offsets, want_ids = bvh.overlap_sphere(centers, np.full(40, 0.3))
+    assert len(want_ids) > 0
+    for radii in (0.3, np.float64(0.3), np.array(0.3)):
+        offsets, ids = bvh.overlap_sphere(centers, radii)
+        np.testing.assert_array_equal(offsets, want_offsets)
+        np.testing.assert_array_equal(ids, want_ids)
 
 
 class _DLPackOnly:
