@@ -114,16 +114,19 @@ def _as_array(a, name: str) -> np.ndarray:
 
 _FLOAT32 = np.dtype(np.float32)
 _FLOAT64 = np.dtype(np.float64)
-_FLOATS = (_FLOAT32, _FLOAT64)
+
+
+def _float_rows(a, cols: int) -> bool:
+    """Whether ``a`` is already what the core reads as is: a NumPy (n, cols) array of native float32 or float64.
+    Checked by identity (those dtypes are singletons): the general checks compare dtype objects, a few tenths of
+    a microsecond each, which a call of one ray notices."""
+    return type(a) is np.ndarray and (a.dtype is _FLOAT32 or a.dtype is _FLOAT64) and a.ndim == 2 and a.shape[1] == cols
 
 
 def _as_cols(a, name: str, kinds: str, cols: int) -> np.ndarray:
     """A 2-D (n, cols) array view of ``a``; copied only to convert an unsupported dtype (float16 -> float64,
     int16 -> int64, byte-swapped -> native)."""
-    # The common case first, by identity (native float32 and float64 dtypes are singletons): the general
-    # checks below compare dtype objects, a few tenths of a microsecond each, which a call of one ray notices.
-    if type(a) is np.ndarray and kinds == "f" and (a.dtype is _FLOAT32 or a.dtype is _FLOAT64) \
-            and a.ndim == 2 and a.shape[1] == cols:
+    if kinds == "f" and _float_rows(a, cols):
         return a
     arr = _as_array(a, name)
     if arr.dtype.kind not in kinds:
@@ -163,8 +166,8 @@ def _interval(value, n: int, name: str) -> float | np.ndarray:
 
 def _rows3(a, name: str) -> np.ndarray:
     """(n, 3) float rows (integers are converted to float64); a single (3,) row is read as n = 1."""
-    if type(a) is np.ndarray and (a.dtype is _FLOAT32 or a.dtype is _FLOAT64) and a.ndim == 2 and a.shape[1] == 3:
-        return a  # the common case, by identity (see _as_cols)
+    if _float_rows(a, 3):
+        return a
     arr = _as_array(a, name)
     if arr.dtype.kind in "iub":
         arr = arr.astype(np.float64)

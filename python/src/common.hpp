@@ -72,14 +72,10 @@ public:
         return held_ ? std::int64_t(view_.strides[i] / view_.itemsize) : array_.stride(i);
     }
     [[nodiscard]] const void* data() const { return held_ ? view_.buf : array_.data(); }
-    [[nodiscard]] void* mutable_data() const { return held_ ? view_.buf : const_cast<void*>(array_.data()); }
+    // A writable acquire's data (only buffers are taken for writing).
+    [[nodiscard]] void* mutable_data() const { return view_.buf; }
     [[nodiscard]] std::size_t itemsize() const { return held_ ? std::size_t(view_.itemsize) : array_.itemsize(); }
     [[nodiscard]] nb::dlpack::dtype dtype() const { return held_ ? dtype_ : array_.dtype(); }
-    [[nodiscard]] std::size_t size() const {
-        std::size_t n = 1;
-        for (std::size_t i = 0; i < ndim(); ++i) n *= shape(i);
-        return n;
-    }
 
 private:
     void release() noexcept {
@@ -104,7 +100,6 @@ public:
                (array_.shape(0) <= 1 || array_.stride(0) == 1);
     }
     [[nodiscard]] std::size_t shape(std::size_t) const { return array_.shape(0); }
-    [[nodiscard]] std::size_t size() const { return array_.shape(0); }
     [[nodiscard]] T* data() const { return static_cast<T*>(array_.mutable_data()); }
 
 private:
@@ -198,11 +193,8 @@ Strided1D<T> view_n(const IntervalArg& a, const char* name, std::size_t n) {
     return view_n<T>(a.array(), name, n);
 }
 
-// ---- results handed to NumPy without a copy ----
+// ---- results handed to NumPy ----
 
-// A NumPy array that takes ownership of `v` (rows, or rows x cols when cols > 0). `as` reinterprets the
-// elements: caller ids (uint32 with invalid_id = 2^32 - 1) become int32 with -1 for "none" this way.
-// Call with the GIL held.
 namespace detail_numpy {
 // numpy.empty and the dtype objects small_numpy passes it, looked up once and kept for the life of the
 // process (never released: a static nb::object would be destroyed after the interpreter).
@@ -218,6 +210,9 @@ nb::object small_numpy(const void* data, std::size_t bytes, std::size_t rows, st
 // several of per call); larger ones are handed over without a copy.
 inline constexpr std::size_t small_result_bytes = 4096;
 
+// A NumPy array of `v` (rows, or rows x cols when cols > 0): small ones copied (small_numpy), larger ones taking
+// ownership of the vector without a copy. `as` reinterprets the elements: caller ids (uint32 with invalid_id =
+// 2^32 - 1) become int32 with -1 for "none" this way. Call with the GIL held.
 template <class X>
 nb::object to_numpy(std::vector<X>&& v, std::size_t rows, std::size_t cols = 0,
                     nb::dlpack::dtype as = nb::dtype<X>()) {

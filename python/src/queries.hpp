@@ -65,27 +65,18 @@ std::vector<Vec3<T>> gather_points(const AnyArray& points, const char* name, con
 // gave it, read and checked here (_placement's conversion was most of a call on meshes that are apart).
 inline std::optional<std::array<double, 12>> read_placement(nb::handle h) {
     if (h.is_none()) return std::nullopt;
-    // The buffer protocol, not nb::ndarray: its import goes through __dlpack__, a capsule and a few attribute
-    // lookups, a fifth of a call that finds nothing.
-    Py_buffer view;
-    if (!PyObject_CheckBuffer(h.ptr()) || PyObject_GetBuffer(h.ptr(), &view, PyBUF_STRIDES | PyBUF_FORMAT) != 0) {
-        PyErr_Clear();
+    // Through BufferArray's buffer read, not nb::ndarray: its import goes through __dlpack__, a capsule and a few
+    // attribute lookups, a fifth of a call that finds nothing. Anything else (tuples, other dtypes) is cast.
+    BufferArray a;
+    if (!PyObject_CheckBuffer(h.ptr()) || !a.acquire(h, false, 0, nullptr) || a.ndim() != 2 || a.dtype() != nb::dtype<double>())
         return nb::cast<std::array<double, 12>>(h);
-    }
-    struct Release {
-        Py_buffer* v;
-        ~Release() { PyBuffer_Release(v); }
-    } release{&view};
-    const std::string_view format = view.format ? view.format : "B";
-    if (view.ndim != 2 || !(format == "d" || format == "=d" || format == "<d" || format == "@d"))
-        return nb::cast<std::array<double, 12>>(h);
-    const std::size_t rows = std::size_t(view.shape[0]), cols = std::size_t(view.shape[1]);
+    const std::size_t rows = a.shape(0), cols = a.shape(1);
     if (!((rows == 3 || rows == 4) && cols == 4))
         throw nb::value_error(("transform must have shape (3, 4) or (4, 4), got (" + std::to_string(rows) + ", " +
                                std::to_string(cols) + ")").c_str());
     auto at = [&](std::size_t r, std::size_t c) {
         double x;
-        std::memcpy(&x, static_cast<const char*>(view.buf) + r * view.strides[0] + c * view.strides[1], sizeof x);
+        std::memcpy(&x, static_cast<const double*>(a.data()) + r * a.stride(0) + c * a.stride(1), sizeof x);
         return x;
     };
     if (rows == 4 && !(at(3, 0) == 0.0 && at(3, 1) == 0.0 && at(3, 2) == 0.0 && at(3, 3) == 1.0))

@@ -61,6 +61,16 @@ std::vector<Triangle<float>> spheres_and_soup(std::uint32_t seed) {
     return tris;
 }
 
+// Camera rays of a 256-wide image `rows` high towards spheres_and_soup's scene, then scattered rays from
+// normal_distribution(seed) up to `total` rays.
+std::vector<Ray<float>> camera_then_scattered(std::size_t rows, std::size_t total, std::uint32_t seed) {
+    std::vector<Ray<float>> rays = camera_rays({0, 0, -18}, {0, 0, 0}, 256, rows, 0.7f);
+    std::mt19937 rng(seed);
+    std::normal_distribution<float> g;
+    while (rays.size() < total) rays.push_back({{g(rng) * 5, g(rng) * 5, g(rng) * 5}, 0.0f, {g(rng), g(rng), g(rng)}, inf});
+    return rays;
+}
+
 bool same_bits(float a, float b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 
 // Expects the packet's hit to be the single-ray kernel's: hit/miss and t bit for bit; the prim and (u, v)
@@ -368,10 +378,7 @@ TEST_F(PacketTest, BatchesGiveTheSameResultsWithPacketsOnAndOff) {
     const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
     // Camera rays (packets), then random rays (single), then a tail that is not a whole group; a bad ray
     // inside a group sends that group down the single path in intersect_each.
-    std::vector<Ray<float>> rays = camera_rays({0, 0, -18}, {0, 0, 0}, 256, 40, 0.7f);
-    std::mt19937 rng(9);
-    std::normal_distribution<float> g;
-    for (int i = 0; i < 1003; ++i) rays.push_back({{g(rng) * 5, g(rng) * 5, g(rng) * 5}, 0.0f, {g(rng), g(rng), g(rng)}, inf});
+    std::vector<Ray<float>> rays = camera_then_scattered(40, 256 * 40 + 1003, 9);
     ThreadPool pool(2);
     for (std::size_t threads : {1u, 2u}) {
         BatchOptions on{.threads = threads}, off{.threads = threads, .packets = false};
@@ -661,10 +668,7 @@ TEST(BatchChunks, TheCallersChunkOrTheAutomaticOne) {
 TEST_F(PacketTest, LargeBatchesGiveTheSameResultsWhateverTheChunk) {
     const auto tris = spheres_and_soup(5);
     const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
-    std::vector<Ray<float>> rays = camera_rays({0, 0, -18}, {0, 0, 0}, 256, 200, 0.7f);
-    std::mt19937 rng(10);
-    std::normal_distribution<float> g;
-    while (rays.size() < 70001) rays.push_back({{g(rng) * 5, g(rng) * 5, g(rng) * 5}, 0.0f, {g(rng), g(rng), g(rng)}, inf});
+    const std::vector<Ray<float>> rays = camera_then_scattered(200, 70001, 10);
     ASSERT_GE(BatchOptions{}.chunk_for(rays.size(), true), 1024u);
     ThreadPool pool(2);
     std::vector<Hit<float>> alone(rays.size());
