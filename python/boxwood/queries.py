@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _core
-from .bvh import BVH, _threads, _transform_arg
+from .bvh import _FLOAT64, BVH, _threads, _transform_arg
 from .results import MeshDistance
 
 __all__ = ["collide", "distance"]
@@ -34,11 +34,21 @@ def collide(a: BVH, b: BVH, transform=None, first_only: bool = False, threads: i
     Raises:
         ValueError: a singular or non-finite transform, or BVHs of different dtypes.
     """
-    _pair(a, b)
+    # The checks of _pair, _transform_arg and _threads written out: on meshes apart the whole call takes about
+    # a microsecond, and each helper's call cost a tenth of it.
+    if not (isinstance(a, BVH) and isinstance(b, BVH)):
+        raise TypeError("a and b must be boxwood.BVH objects")
+    ia, ib = a._impl, b._impl
+    if type(ia) is not type(ib):
+        raise ValueError(f"a and b must have the same dtype, got {a.dtype} and {b.dtype}")
     self_test = a is b and transform is None
-    faces = a._faces if self_test else None
-    return _core.collide(a._impl, b._impl, _transform_arg(transform), bool(first_only), self_test, faces,
-                         _threads(threads))
+    if transform is not None and not (type(transform) is np.ndarray and transform.dtype is _FLOAT64
+                                      and transform.ndim == 2):
+        transform = _transform_arg(transform)
+    if threads is not None and type(threads) is not int:
+        threads = _threads(threads)
+    return _core.collide(ia, ib, transform, bool(first_only), self_test,
+                         a._faces if self_test else None, threads)
 
 
 def distance(a: BVH, b: BVH, transform=None, threads: int | None = None) -> MeshDistance:

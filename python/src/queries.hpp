@@ -329,11 +329,15 @@ nb::tuple intersect_all(const PyMeshBvh<T>& bvh, const AnyArray& origins, const 
 template <class T>
 nb::object collide(const PyMeshBvh<T>& a, const PyMeshBvh<T>& b, nb::handle transform,
                    bool first_only, bool self, std::optional<AnyArray> faces, nb::handle threads) {
-    const Lease lease(threads);
+    resolve_threads(threads);  // checked before the early answer below, as in every call
     CollideConfig config;
     config.stop = first_only ? CollideStop::first_contact : CollideStop::all_pairs;
     const Transform<T> b_to_a = placement<T>(read_placement(transform));
-    const auto sa = a.snapshot(), sb = b.snapshot();
+    const auto sa = a.snapshot(), sb = &a == &b ? sa : b.snapshot();
+    // Meshes whose roots are apart are answered here, without the pool, the GIL's release or any buffer: in a
+    // loop over placements that is most calls, and this set-up was most of their time.
+    if (!self && !may_collide<T>(sa->mesh, sb->mesh, b_to_a, config)) return ids_to_numpy({}, 0, 2);
+    const Lease lease(threads);
     std::vector<std::array<std::int64_t, 3>> f;
     if (self && faces) {
         refuse_duplicates(*sa, "self-collision with faces");

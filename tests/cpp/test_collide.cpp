@@ -94,6 +94,34 @@ TYPED_TEST(Collide, SpheresUnderRandomRigidTransforms) {
     EXPECT_GT(total, 100u);
 }
 
+TYPED_TEST(Collide, MayCollideIsFalseOnlyWhereNothingTouches) {
+    // may_collide lets a caller skip a call's set-up (the Python binding does, for meshes apart): false must
+    // mean no pair at all, and it must check the transform as collide does.
+    using T = TypeParam;
+    const auto a = as_scalar<T>(make_sphere(3, {0, 0, 0}, 1).triangles());
+    const auto b = as_scalar<T>(make_sphere(3, {0, 0, 0}, 0.7f).triangles());
+    const MeshBvh<T> ma = build_mesh_bvh<T>(a), mb = build_mesh_bvh<T>(b);
+    std::mt19937 rng(5);
+    int apart = 0, maybe = 0;
+    for (int k = 0; k < 24; ++k) {
+        const Transform<T> m = random_rigid<T>(rng, T(0.25) * T(k));
+        if (may_collide(ma, mb, m)) {
+            ++maybe;
+        } else {
+            ++apart;
+            EXPECT_TRUE(brute_collide(a, b, m).empty()) << k;
+            EXPECT_TRUE(collide(ma, mb, m).empty()) << k;
+        }
+    }
+    EXPECT_GT(apart, 4);
+    EXPECT_GT(maybe, 4);
+    EXPECT_TRUE(may_collide(ma, mb));
+    EXPECT_FALSE(may_collide(ma, MeshBvh<T>{}));
+    Transform<T> singular = Transform<T>::identity();
+    singular.rows[2] = Vec3<T>{0, 0, 0};
+    EXPECT_THROW((void)may_collide(ma, mb, singular), std::invalid_argument);
+}
+
 TYPED_TEST(Collide, SoupsUnderAffineTransforms) {
     using T = TypeParam;
     const auto a = as_scalar<T>(make_soup(1500, 3, 10.0f)), b = as_scalar<T>(make_soup(1200, 4, 10.0f));

@@ -244,6 +244,40 @@ def test_collide_and_distance_match_brute_force(dtype):
         boxwood.collide(a, boxwood.BVH(Vb.astype(np.float64 if dtype == np.float32 else np.float32), Fb))
 
 
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_collide_of_meshes_apart_keeps_every_check(dtype):
+    # Meshes whose root boxes are apart are answered before the pool and the GIL's release (queries.hpp,
+    # may_collide): the answer must be the same fresh empty array, and every argument still checked.
+    V, F = icosphere()
+    a = boxwood.BVH(V.astype(dtype), F)
+    Vb, Fb = box()
+    b = boxwood.BVH(Vb.astype(dtype), Fb)
+    _, M = rigid(2, (3.0, 0.0, 0.0))
+    Ta, Tb = V.astype(np.float64)[F], _placed(Vb.astype(np.float64), Fb, M)
+    assert len(colliding_pairs(Ta, Tb)) == 0
+    lo_a, hi_a = Ta.reshape(-1, 3).min(0), Ta.reshape(-1, 3).max(0)
+    lo_b, hi_b = Tb.reshape(-1, 3).min(0), Tb.reshape(-1, 3).max(0)
+    assert np.any(hi_a < lo_b) or np.any(hi_b < lo_a)  # the roots' boxes do not overlap
+    results = [boxwood.collide(a, b, transform=M, first_only=f, threads=t) for f in (False, True) for t in (None, 1, 2)]
+    for r in results:
+        assert r.shape == (0, 2) and r.dtype == np.int32 and r.flags.writeable and r.flags.c_contiguous
+    assert len({id(r) for r in results}) == len(results)
+    with pytest.raises(ValueError, match="threads"):
+        boxwood.collide(a, b, transform=M, threads=0)
+    bad = M.copy()
+    bad[0, 3] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        boxwood.collide(a, b, transform=bad)
+    with pytest.raises(ValueError, match="shape"):
+        boxwood.collide(a, b, transform=M[:2])
+    with pytest.raises(TypeError):
+        boxwood.collide(a, object(), transform=M)
+    # Moved back into contact, the same trees find their pairs (nothing was left behind by the early answers).
+    _, near = rigid(2, (0.9, 0.2, 0.1))
+    want = colliding_pairs(Ta, _placed(Vb.astype(np.float64), Fb, near))
+    assert len(want) > 0 and np.array_equal(boxwood.collide(a, b, transform=near), want)
+
+
 def test_transform_forms_agree():
     # A float64 2-D array is read by the core itself; every other form goes through the Python conversion.
     # Each form must place b the same way, and each bad form must be refused with the same message.

@@ -138,9 +138,12 @@ public:
                      bool self, std::span<const std::array<std::int64_t, 3>> faces)
         : a_(a), b_(b), m_(b_to_a), placed_(b, b_to_a), config_(config), self_(self), faces_(faces) {}
 
+    // Whether the traversal has anything to open: both trees hold triangles and the roots may touch.
+    [[nodiscard]] bool may_start() const { return !a_.bvh.empty() && !b_.bvh.empty() && may_touch(0, 0); }
+
     [[nodiscard]] std::vector<ContactPair> run(ThreadPool* pool) {
         std::vector<ContactPair> out;
-        if (a_.bvh.empty() || b_.bvh.empty() || !may_touch(0, 0)) return out;
+        if (!may_start()) return out;
         std::vector<Pair> frontier{{0, 0}};
         const std::size_t target = pool ? pool->size() * config_.task_pairs_per_thread : 0;
         // Breadth-first expansion of the top; leaf-leaf pairs stay in the frontier as tasks.
@@ -324,6 +327,17 @@ template <class T>
                                                const CollideConfig& config = {}, ThreadPool* pool = nullptr) {
     detail::check_placement(b_to_a, "collide");
     return detail::CollideTraversal<T>(a, b, b_to_a, config, false, {}).run(pool);
+}
+
+// Whether collide(a, b, b_to_a, config) can find any pair: both meshes hold triangles and their roots' boxes
+// overlap once b is placed (the test its traversal starts with; false means the answer is empty). For callers
+// whose own set-up around a call (a thread pool, buffers) costs more than meshes apart do. The transform is
+// checked as collide checks it.
+template <class T>
+[[nodiscard]] bool may_collide(const MeshBvh<T>& a, const MeshBvh<T>& b,
+                               const Transform<T>& b_to_a = Transform<T>::identity(), const CollideConfig& config = {}) {
+    detail::check_placement(b_to_a, "collide");
+    return detail::CollideTraversal<T>(a, b, b_to_a, config, false, {}).may_start();
 }
 
 // Pairs of distinct triangles of one mesh that intersect, each once as (a, b) with a < b, sorted, skipping
