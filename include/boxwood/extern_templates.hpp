@@ -26,7 +26,7 @@ namespace boxwood {
 #define BOXWOOD_INSTANCES_FOR_(T)                                                                                   \
     BOXWOOD_INSTANCE_ BinaryBvh<T> build_bvh<T>(std::span<const Aabb<T>>, const BuildRecipe<T>&, ThreadPool*);     \
     BOXWOOD_INSTANCE_ MeshBvh<T> build_mesh_bvh<T>(std::span<const Triangle<T>>, const BuildRecipe<T>&, ThreadPool*); \
-    BOXWOOD_INSTANCE_ void refresh_wide<T>(MeshBvh<T>&, ThreadPool*, bool);                                        \
+    BOXWOOD_INSTANCE_ void refresh_wide<T>(MeshBvh<T>&, ThreadPool*, bool, bool);                                  \
     BOXWOOD_INSTANCE_ Hit<T> intersect<T>(const BinaryBvh<T>&, std::span<const Triangle<T>>, Ray<T>,               \
                                           TraversalCounters*);                                                     \
     BOXWOOD_INSTANCE_ bool occluded<T>(const BinaryBvh<T>&, std::span<const Triangle<T>>, Ray<T>, TraversalCounters*); \

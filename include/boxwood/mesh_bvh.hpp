@@ -54,14 +54,19 @@ template <class Node = WideNode<8>>
 }
 
 // Rebuilds mesh.wide from mesh.bvh and mesh.triangles (float; a no-op for double), or clears it when
-// `enabled` is false. Call after changing either.
+// `enabled` is false. Call after changing either. `optimal_cut` (the default): the binary tree cut into wide
+// nodes at the least wide SAH cost (build/wide_collapse.hpp, Optimal) rather than greedily: fewer nodes and
+// primitive tests per ray (bunny diffuse rays: 4% fewer nodes, 9% fewer tests; Crytek Sponza 23% and 43%),
+// for a serial pass over the binary tree (about 20 ms on the 0.9M-triangle dragon); build_mesh_bvh takes the
+// greedy cut after the fast builders (optimal_wide_cut).
 template <class T>
-void refresh_wide(MeshBvh<T>& mesh, ThreadPool* pool = nullptr, bool enabled = true) {
+void refresh_wide(MeshBvh<T>& mesh, ThreadPool* pool = nullptr, bool enabled = true, bool optimal_cut = true) {
     mesh.wide_slots.clear();
     if constexpr (std::is_same_v<T, float>) {
         // Leaves of up to 8 triangles (two blocks), not the collapse's 4: fewer, shallower nodes, 10-15%
         // faster rays on the 0.9M-triangle dragon for a few percent on meshes that fit in cache.
-        mesh.wide = enabled ? build_wide_mesh_bvh<WideNode<8>>(mesh, {.max_leaf_size = 8}, pool) : WideMeshBvh<WideNode<8>>{};
+        mesh.wide = enabled ? build_wide_mesh_bvh<WideNode<8>>(mesh, {.max_leaf_size = 8, .optimal = optimal_cut}, pool)
+                            : WideMeshBvh<WideNode<8>>{};
     }
 }
 
@@ -93,7 +98,7 @@ template <class T>
     parallel_for(pool, 0, refs, 1 << 14, [&](std::size_t b, std::size_t e) {
         for (std::size_t i = b; i < e; ++i) out.triangles[i] = tris[out.bvh.prim_ids[i]];
     });
-    refresh_wide(out, pool, recipe.wide);
+    refresh_wide(out, pool, recipe.wide, optimal_wide_cut(recipe));
     return out;
 }
 

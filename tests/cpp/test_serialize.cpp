@@ -178,7 +178,7 @@ TYPED_TEST(SerializeRoundTrip, EveryBuilderTracesExactlyLikeTheOriginal) {
             ASSERT_FALSE(mesh.wide.empty());
             EXPECT_TRUE(same_wide(mesh.wide, back.mesh.wide)) << name;
             MeshBvh<float> fresh = back.mesh;
-            refresh_wide(fresh);
+            refresh_wide(fresh, nullptr, true, optimal_wide_cut(recipe));
             EXPECT_TRUE(same_wide(fresh.wide, back.mesh.wide)) << name;
             expect_same_mesh_hits(mesh, back.mesh);
         } else {
@@ -619,7 +619,9 @@ TEST(SerializeRefuses, FlipsInTheWideArraysWithAndWithoutAValidChecksum) {
 // Every structural rule of the wide tree, broken one at a time on a valid tree (serialize refuses nothing
 // structural, so the file is well formed and correctly checksummed but for the edit).
 TEST(SerializeRefuses, CraftedWideTreesThatWouldReadOutOfBounds) {
-    const MeshBvh<float> mesh = build_mesh_bvh<float>(make_soup(2000, 13));
+    // The greedy cut, whose nodes below the root have empty lanes (the optimal one may fill every lane).
+    MeshBvh<float> mesh = build_mesh_bvh<float>(make_soup(2000, 13));
+    refresh_wide(mesh, nullptr, true, false);
     const auto& w = mesh.wide;
     ASSERT_GT(w.nodes.size(), 3u);
     auto with = [&](auto edit) {

@@ -3,6 +3,7 @@
 // deterministic, and compressed boxes contain the exact ones on every node.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cstdint>
 #include <cstring>
 #include <limits>
@@ -195,6 +196,111 @@ TEST(WideCollapse, SameBytesForAnyPoolAndAnyBinaryLayout) {
             EXPECT_TRUE(same_wide<8>(want, WideCollapse<8>::collapse(reversed, {leaf}, &two))) << "leaf " << leaf;
         }
     }
+}
+
+// The wide SAH of a wide tree, as the optimal cut weighs it: cn A for the root (its binary box) and for each
+// inner child lane, cl A for each leaf lane.
+template <std::size_t N>
+double wide_cost(const WideBvh<N>& w, const BinaryBvh<float>& b, double cn, double cl) {
+    double cost = cn * double(b.nodes[0].bounds().half_area());
+    for (const WideNode<N>& n : w.nodes)
+        for (std::size_t l = 0; l < N; ++l)
+            if (n.child[l] != wide::empty_child) cost += (wide::is_leaf(n.child[l]) ? cl : cn) * double(n.box(l).half_area());
+    return cost;
+}
+
+// The least wide SAH over all cuts, by the recurrence of Ylitie et al. written out here on its own, in
+// double, by recursion: the oracle the collapse's pass and its reconstruction are checked against.
+template <std::size_t N>
+double least_cost(const BinaryBvh<float>& b, std::size_t max_leaf, double cn, double cl) {
+    const double inf = std::numeric_limits<double>::infinity();
+    std::vector<std::size_t> prims(b.nodes.size(), 0);
+    auto count = [&](auto&& self, std::uint32_t i) -> std::size_t {
+        const auto& n = b.nodes[i];
+        return prims[i] = n.is_leaf() ? n.prim_count : self(self, n.index) + self(self, n.index + 1);
+    };
+    count(count, 0);
+    // best(i, k): subtree i in at most k lanes; wide(i): i as a wide node.
+    std::vector<std::vector<double>> memo(b.nodes.size());
+    auto best = [&](auto&& self, std::uint32_t i, std::size_t k) -> double {
+        auto& m = memo[i];
+        if (m.empty()) m.assign(N + 2, -1.0);
+        if (m[k] >= 0) return m[k];
+        const auto& n = b.nodes[i];
+        const double area = n.bounds().half_area();
+        const double leaf = prims[i] <= max_leaf ? cl * area : inf;
+        double r = leaf;
+        if (!n.is_leaf()) {
+            double split = inf;
+            for (std::size_t j = 1; j < N; ++j) split = std::min(split, self(self, n.index, j) + self(self, n.index + 1, N - j));
+            r = std::min(leaf, cn * area + split);
+            for (std::size_t j = 1; j < k; ++j) r = std::min(r, self(self, n.index, j) + self(self, n.index + 1, k - j));
+        }
+        return m[k] = r;
+    };
+    const auto& root = b.nodes[0];
+    if (root.is_leaf() || prims[0] <= max_leaf) return cn * root.bounds().half_area() + cl * root.bounds().half_area();
+    double split = inf;
+    for (std::size_t j = 1; j < N; ++j) split = std::min(split, best(best, root.index, j) + best(best, root.index + 1, N - j));
+    return cn * root.bounds().half_area() + split;
+}
+
+template <std::size_t N>
+void check_optimal(const Case& c, const MeshBvh<float>& mesh, std::span<const Aabb<float>> boxes, std::size_t leaf,
+                   ThreadPool& pool) {
+    typename WideCollapse<N>::Config greedy{leaf}, optimal{leaf};
+    optimal.optimal = true;
+    for (const float cl : {1.0f, 2.5f}) {
+        SCOPED_TRACE(c.name + ", N " + std::to_string(N) + ", leaf " + std::to_string(leaf) + ", cl " + std::to_string(cl));
+        greedy.leaf_cost = optimal.leaf_cost = cl;
+        const auto g = WideCollapse<N>::collapse(mesh.bvh, greedy);
+        std::vector<std::uint32_t> slots, pooled_slots;
+        const auto o = WideCollapse<N>::collapse(mesh.bvh, optimal, nullptr, &slots);
+        ASSERT_EQ(check_wide<N>(o, mesh.bvh, boxes, leaf), "");
+        EXPECT_TRUE(same_wide<N>(o, WideCollapse<N>::collapse(mesh.bvh, optimal, &pool, &pooled_slots)));
+        EXPECT_EQ(slots, pooled_slots);
+        std::size_t largest = 0;
+        for (const auto& n : mesh.bvh.nodes)
+            if (n.is_leaf()) largest = std::max<std::size_t>(largest, n.prim_count);
+        const bool planned = largest <= leaf;  // else a binary leaf is too large for one wide leaf: the greedy cut
+        if (!planned) {
+            EXPECT_TRUE(same_wide<N>(o, g));
+            continue;
+        }
+        const double got = wide_cost<N>(o, mesh.bvh, 1.0, cl), greedy_cost = wide_cost<N>(g, mesh.bvh, 1.0, cl);
+        EXPECT_NEAR(got, least_cost<N>(mesh.bvh, leaf, 1.0, cl), 1e-4 * got);
+        EXPECT_LE(got, greedy_cost * (1 + 1e-5));
+    }
+}
+
+TEST(WideCollapse, OptimalCutIsValidAndOfLeastCost) {
+    ThreadPool pool(3);
+    std::vector<Case> all = cases();
+    all.push_back({"soup 20000", make_soup(20000, 13, 100.0f), 8});
+    double gain = 0;
+    for (const Case& c : all) {
+        BinnedSahBuilder<float>::Config bc;
+        bc.max_leaf_size = c.binary_leaf;
+        const MeshBvh<float> mesh = build_mesh_bvh<float>(c.tris, bc);
+        const std::vector<Aabb<float>> boxes = boxes_of(c.tris);
+        for (std::size_t leaf : {std::size_t{1}, std::size_t{4}, std::size_t{8}, std::size_t{16}}) {
+            check_optimal<8>(c, mesh, boxes, leaf, pool);
+            check_optimal<4>(c, mesh, boxes, leaf, pool);
+        }
+        if (c.name == "soup 20000") {
+            typename WideCollapse<8>::Config o{8};
+            o.optimal = true;
+            gain = wide_cost<8>(WideCollapse<8>::collapse(mesh.bvh, o), mesh.bvh, 1, 1) /
+                   wide_cost<8>(WideCollapse<8>::collapse(mesh.bvh, {8}), mesh.bvh, 1, 1);
+        }
+    }
+    EXPECT_LT(gain, 0.99);  // the optimal cut is measurably cheaper on a real tree, not merely equal
+    // A tree whose children precede their parents: the greedy cut.
+    const MeshBvh<float> mesh = build_mesh_bvh<float>(make_soup(3000, 14, 30.0f));
+    const BinaryBvh<float> reversed = pairs_reversed(mesh.bvh);
+    typename WideCollapse<8>::Config o{8};
+    o.optimal = true;
+    EXPECT_TRUE(same_wide<8>(WideCollapse<8>::collapse(reversed, o), WideCollapse<8>::collapse(reversed, {8})));
 }
 
 TEST(WideCollapse, EmptyInputAndBadConfig) {

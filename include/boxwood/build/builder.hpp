@@ -100,6 +100,16 @@ struct BuildRecipe {
     BuildRecipe(const typename BinnedSahBuilder<T>::Config& config) : binned_sah(config) {}  // NOLINT: implicit
 };
 
+// Whether a recipe's wide form takes the optimal cut of its binary tree (mesh_bvh.hpp, refresh_wide): for the
+// top-down SAH builders and every optimized tree, built for the rays they will trace; not after LBVH, HLBVH and
+// PLOC alone, chosen for build speed (the cut's pass would add a sixth to an LBVH build of the dragon).
+template <class T>
+[[nodiscard]] bool optimal_wide_cut(const BuildRecipe<T>& recipe) {
+    const bool fast = recipe.builder == BuilderKind::lbvh || recipe.builder == BuilderKind::hlbvh ||
+                      recipe.builder == BuilderKind::ploc;
+    return !fast || recipe.optimizer != OptimizerKind::none;
+}
+
 // The presets (README, docs/building.md):
 //   fast:     LBVH over 30-bit Morton codes + SAH leaf collapse: for rebuilds every frame.
 //   balanced: binned SAH, 16 bins, leaves of 1-8 (the default).

@@ -16,8 +16,10 @@
 // subtrees below a fixed wide depth grow in parallel and are laid out one after another in the order of
 // their roots, whatever the number of threads (children always follow their parent).
 #include <algorithm>
+#include <array>
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <stdexcept>
 #include <vector>
 
@@ -38,6 +40,13 @@ public:
         // Primitives one wide leaf may hold, 1..16 (default 4: one block of four triangles). Binary subtrees
         // with at most this many primitives become one leaf; binary leaves with more are split.
         std::size_t max_leaf_size = 4;
+        // The cut of the binary tree into wide nodes: false, the greedy one above; true, the one of least
+        // cost under a wide SAH (below, `Optimal`), where the binary tree allows it (its leaves hold at most
+        // max_leaf_size primitives and its children follow their parents; otherwise the greedy one).
+        bool optimal = false;
+        // The optimal cut's costs per unit of surface area: entering a wide node (testing its child boxes)
+        // and testing a leaf.
+        float node_cost = 1.0f, leaf_cost = 1.0f;
     };
 
     // Collapses `bvh`. Threads: the pool's, or the caller's alone when pool is null; the result's bytes do not
@@ -52,7 +61,8 @@ public:
         WideBvh<N> out;
         if (slots) slots->clear();
         if (bvh.empty()) return out;
-        const Collapser c{bvh.nodes, primitives_below(bvh.nodes), std::uint32_t(config.max_leaf_size)};
+        Collapser c{bvh.nodes, primitives_below(bvh.nodes), std::uint32_t(config.max_leaf_size), {}};
+        if (config.optimal) c.plan = Optimal::plan(bvh.nodes, c.below, c.max_leaf, config.node_cost, config.leaf_cost);
 
         // The top of the wide tree is grown here, down to subtree_depth; the subtrees below it grow as
         // parallel tasks into parts of their own, which are then appended in order, their indices shifted.
@@ -158,10 +168,99 @@ private:
         std::vector<std::uint32_t> slots;
     };
 
+    // The cut of least cost, by dynamic programming over the binary tree, after Ylitie, Karras and Laine,
+    // "Efficient Incoherent Ray Traversal on GPUs Through Compressed Wide BVHs" (HPG 2017, section 4.1), with
+    // leaves limited to whole subtrees of at most max_leaf primitives. With A(n) the half area of binary node
+    // n's box, cn and cl the costs of entering a wide node and of testing a leaf:
+    //   L(n)    = min(cl A(n) if n has at most max_leaf primitives, W(n))       n as one child lane
+    //   W(n)    = cn A(n) + min_j D(left, j) + D(right, N - j)                  n as a wide node
+    //   D(n, k) = min(L(n), min_j D(left, j) + D(right, k - j))                 n's subtree in at most k lanes
+    // (a binary leaf: D(n, k) = L(n) = cl A(n)). The wide tree's cost is W(root); the greedy cut is one of the
+    // cuts it minimises over. The pass keeps only D, branch-free; the choices that rebuild the cut (how many
+    // lanes go left, whether a lane is a leaf) are found again from the children's D for the nodes the cut
+    // reaches, a small part of them.
+    struct Optimal {
+        std::vector<std::array<float, N>> d;  // d[n][k - 1] = D(n, k)
+        float cn = 1, cl = 1;
+        std::uint32_t max_leaf = 0;
+
+        [[nodiscard]] bool empty() const { return d.empty(); }
+
+        // An empty plan where the tree does not allow one (a leaf above max_leaf, a child before its parent).
+        [[nodiscard]] static Optimal plan(const std::vector<BinaryNode<float>>& nodes, const std::vector<std::uint32_t>& below,
+                                          std::uint32_t max_leaf, float cn, float cl) {
+            const std::size_t m = nodes.size();
+            for (std::size_t i = 0; i < m; ++i) {
+                const BinaryNode<float>& n = nodes[i];
+                if (n.is_leaf() ? n.prim_count > max_leaf : n.index <= i) return {};
+            }
+            Optimal o;
+            o.cn = cn, o.cl = cl, o.max_leaf = max_leaf;
+            resize_huge(o.d, m);
+            for (std::size_t i = m; i-- > 0;) {
+                const BinaryNode<float>& n = nodes[i];
+                if (n.is_leaf()) {
+                    o.d[i].fill(cl * n.bounds().half_area());
+                    continue;
+                }
+                const std::array<float, N> split = o.splits(n);
+                const float lane = std::min(o.as_leaf(n, below[i]), o.as_wide(n, split));
+                o.d[i][0] = lane;
+                for (std::size_t k = 1; k < N; ++k) o.d[i][k] = std::min(lane, split[k]);
+            }
+            return o;
+        }
+
+        // split[k - 1] = min_j D(left, j) + D(right, k - j) for inner node n, k = 2..N (split[0] unused).
+        [[nodiscard]] std::array<float, N> splits(const BinaryNode<float>& n) const {
+            const std::array<float, N>&dl = d[n.index], &dr = d[n.index + 1];
+            std::array<float, N> out;
+            out.fill(std::numeric_limits<float>::infinity());
+            for (std::size_t k = 2; k <= N; ++k)
+                for (std::size_t j = 1; j < k; ++j) out[k - 1] = std::min(out[k - 1], dl[j - 1] + dr[k - j - 1]);
+            return out;
+        }
+        [[nodiscard]] float as_leaf(const BinaryNode<float>& n, std::uint32_t prims) const {
+            return prims <= max_leaf ? cl * n.bounds().half_area() : std::numeric_limits<float>::infinity();
+        }
+        [[nodiscard]] float as_wide(const BinaryNode<float>& n, const std::array<float, N>& split) const {
+            return cn * n.bounds().half_area() + split[N - 1];
+        }
+        // How many of k lanes (k >= 2) go to inner node n's left child: the first j that reaches split[k - 1].
+        [[nodiscard]] std::uint32_t lanes_left(const BinaryNode<float>& n, std::size_t k) const {
+            const std::array<float, N>&dl = d[n.index], &dr = d[n.index + 1];
+            std::uint32_t best = 1;
+            float cost = dl[0] + dr[k - 2];
+            for (std::size_t j = 2; j < k; ++j)
+                if (const float c = dl[j - 1] + dr[k - j - 1]; c < cost) cost = c, best = std::uint32_t(j);
+            return best;
+        }
+    };
+
     struct Collapser {
         const std::vector<BinaryNode<float>>& nodes;
         std::vector<std::uint32_t> below;
         std::uint32_t max_leaf;
+        Optimal plan;  // empty: the greedy cut
+
+        // Appends the lanes of binary node i's subtree cut into at most k lanes, left to right: i itself where
+        // that costs no more than any split (a lane is then never a split of equal cost), else its children's.
+        void planned_lanes(std::uint32_t i, std::uint32_t k, Item* lanes, std::size_t& size) const {
+            const BinaryNode<float>& n = nodes[i];
+            if (k == 1 || n.is_leaf() || plan.d[i][k - 1] >= plan.d[i][0]) {
+                lanes[size++] = node_item(i);
+                return;
+            }
+            const std::uint32_t j = plan.lanes_left(n, k);
+            planned_lanes(n.index, j, lanes, size);
+            planned_lanes(n.index + 1, k - j, lanes, size);
+        }
+        // Whether a lane is a wide node (else a leaf): the greedy cut's rule, or the plan's cheaper choice.
+        [[nodiscard]] bool inner_lane(const Item& it) const {
+            if (plan.empty()) return openable(it);
+            const BinaryNode<float>& n = nodes[it.node];
+            return !n.is_leaf() && plan.as_wide(n, plan.splits(n)) < plan.as_leaf(n, below[it.node]);
+        }
 
         [[nodiscard]] Item node_item(std::uint32_t i) const {
             Item it{i, 0, 0, nodes[i].bounds(), 0};
@@ -226,8 +325,15 @@ private:
                     continue;
                 }
                 std::size_t size = 2;
-                open(w.item, lanes[0], lanes[1]);
-                while (size < N) {
+                if (!plan.empty()) {
+                    size = 0;
+                    const std::uint32_t j = plan.lanes_left(nodes[w.item.node], N);
+                    planned_lanes(nodes[w.item.node].index, j, lanes, size);
+                    planned_lanes(nodes[w.item.node].index + 1, std::uint32_t(N) - j, lanes, size);
+                } else {
+                    open(w.item, lanes[0], lanes[1]);
+                }
+                while (plan.empty() && size < N) {
                     std::size_t best = N;
                     for (std::size_t l = 0; l < size; ++l)
                         if (openable(lanes[l]) && (best == N || lanes[l].area > lanes[best].area)) best = l;
@@ -244,7 +350,7 @@ private:
                 const std::size_t before = stack.size();
                 for (std::size_t l = 0; l < size; ++l) {
                     part.nodes[w.node].set_box(l, lanes[l].box);
-                    if (openable(lanes[l])) {
+                    if (inner_lane(lanes[l])) {
                         const auto index = std::uint32_t(part.nodes.size());
                         part.nodes.emplace_back();
                         part.nodes[w.node].child[l] = index;

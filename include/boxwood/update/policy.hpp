@@ -477,8 +477,9 @@ UpdateReport update_with(MeshBvh<T>& mesh, Refit&& refit_mesh, Moved&& moved, Up
     MeshBvh<T> rebuilt;
     if (partial) {
         report.action = UpdateAction::partial_rebuild;
-        // New subtrees: the wide form (refit above with the old topology) is collapsed again.
-        refresh_wide(mesh, pool, !mesh.wide.empty());
+        // New subtrees: the wide form (refit above with the old topology) is collapsed again, greedily (a
+        // partial rebuild is chosen for its speed).
+        refresh_wide(mesh, pool, !mesh.wide.empty(), false);
     } else {
         report.action = UpdateAction::full_rebuild;
         report.rebuilt_with_quality = recipe == Recipe::quality;
