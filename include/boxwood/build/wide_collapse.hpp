@@ -62,7 +62,7 @@ public:
         if (slots) slots->clear();
         if (bvh.empty()) return out;
         Collapser c{bvh.nodes, primitives_below(bvh.nodes), std::uint32_t(config.max_leaf_size), {}};
-        if (config.optimal) c.plan = Optimal::plan(bvh.nodes, c.below, c.max_leaf, config.node_cost, config.leaf_cost);
+        if (config.optimal) c.plan = Optimal::plan(bvh.nodes, c.below, c.max_leaf, config.node_cost, config.leaf_cost, pool);
 
         // The top of the wide tree is grown here, down to subtree_depth; the subtrees below it grow as
         // parallel tasks into parts of their own, which are then appended in order, their indices shifted.
@@ -187,8 +187,10 @@ private:
         [[nodiscard]] bool empty() const { return d.empty(); }
 
         // An empty plan where the tree does not allow one (a leaf above max_leaf, a child before its parent).
+        // With a pool, the subtrees below a frontier of about 8 per thread are solved as parallel tasks, each
+        // in the reverse of its preorder (children before parents), then the nodes above them the same way.
         [[nodiscard]] static Optimal plan(const std::vector<BinaryNode<float>>& nodes, const std::vector<std::uint32_t>& below,
-                                          std::uint32_t max_leaf, float cn, float cl) {
+                                          std::uint32_t max_leaf, float cn, float cl, ThreadPool* pool = nullptr) {
             const std::size_t m = nodes.size();
             for (std::size_t i = 0; i < m; ++i) {
                 const BinaryNode<float>& n = nodes[i];
@@ -197,18 +199,52 @@ private:
             Optimal o;
             o.cn = cn, o.cl = cl, o.max_leaf = max_leaf;
             resize_huge(o.d, m);
-            for (std::size_t i = m; i-- > 0;) {
-                const BinaryNode<float>& n = nodes[i];
-                if (n.is_leaf()) {
-                    o.d[i].fill(cl * n.bounds().half_area());
+            const std::size_t threads = pool ? pool->size() : 1;
+            if (threads == 1) {
+                for (std::size_t i = m; i-- > 0;) o.solve(nodes[i], std::uint32_t(i), below[i]);
+                return o;
+            }
+            const std::uint32_t grain = std::max<std::uint32_t>(below[0] / std::uint32_t(threads * 8), 4096);
+            std::vector<std::uint32_t> top, frontier, stack{0};
+            while (!stack.empty()) {
+                const std::uint32_t i = stack.back();
+                stack.pop_back();
+                if (below[i] <= grain || nodes[i].is_leaf()) {
+                    frontier.push_back(i);
                     continue;
                 }
-                const std::array<float, N> split = o.splits(n);
-                const float lane = std::min(o.as_leaf(n, below[i]), o.as_wide(n, split));
-                o.d[i][0] = lane;
-                for (std::size_t k = 1; k < N; ++k) o.d[i][k] = std::min(lane, split[k]);
+                top.push_back(i);
+                stack.push_back(nodes[i].index + 1);
+                stack.push_back(nodes[i].index);
             }
+            parallel_for(pool, 0, frontier.size(), 1, [&](std::size_t b, std::size_t e) {
+                std::vector<std::uint32_t> order, walk;
+                for (std::size_t f = b; f < e; ++f) {
+                    order.clear();
+                    walk.assign(1, frontier[f]);
+                    while (!walk.empty()) {
+                        const std::uint32_t i = walk.back();
+                        walk.pop_back();
+                        order.push_back(i);
+                        if (!nodes[i].is_leaf()) walk.insert(walk.end(), {nodes[i].index + 1, nodes[i].index});
+                    }
+                    for (std::size_t k = order.size(); k-- > 0;) o.solve(nodes[order[k]], order[k], below[order[k]]);
+                }
+            });
+            for (std::size_t k = top.size(); k-- > 0;) o.solve(nodes[top[k]], top[k], below[top[k]]);
             return o;
+        }
+
+        // D(i, 1..N) from i's children's.
+        void solve(const BinaryNode<float>& n, std::uint32_t i, std::uint32_t prims) {
+            if (n.is_leaf()) {
+                d[i].fill(cl * n.bounds().half_area());
+                return;
+            }
+            const std::array<float, N> split = splits(n);
+            const float lane = std::min(as_leaf(n, prims), as_wide(n, split));
+            d[i][0] = lane;
+            for (std::size_t k = 1; k < N; ++k) d[i][k] = std::min(lane, split[k]);
         }
 
         // split[k - 1] = min_j D(left, j) + D(right, k - j) for inner node n, k = 2..N (split[0] unused).
