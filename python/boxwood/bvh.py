@@ -272,6 +272,11 @@ class BVH:
         treelet_iterations: its rounds over the tree, >= 1 (default 3).
         min_subtree_prims: its first round roots treelets only at nodes with at least this many triangles
             below (>= 1, default 7; doubled every round).
+        wide_cut: how the 8-wide form that rays and point queries traverse is cut from the binary tree (float32
+            trees): ``"optimal"``, at the least wide SAH cost (Ylitie et al. 2017; fewer nodes and triangle
+            tests per ray); ``"greedy"``, each wide node opening its largest child; ``"auto"`` (the default),
+            optimal after binned_sah, sweep_sah, spatial_split and any optimizer, greedy after lbvh, hlbvh and
+            ploc alone (the optimal cut's pass costs about 20 ms on a 0.9M-triangle mesh).
         threads: None for the whole pool (see ``boxwood.set_num_threads``), or at most this many threads.
 
     Raises:
@@ -293,14 +298,15 @@ class BVH:
                  spatial_bin_count: int | None = None, alpha: float | None = None, max_growth: float | None = None,
                  unsplit: bool | None = None, top_bits: int | None = None, treelet_leaves: int | None = None,
                  treelet_iterations: int | None = None, min_subtree_prims: int | None = None,
-                 threads: int | None = None):
+                 wide_cut: str | None = None, threads: int | None = None):
         settings = {k: v for k, v in dict(bin_count=bin_count, min_leaf_size=min_leaf_size,
                                           max_leaf_size=max_leaf_size, traversal_cost=traversal_cost,
                                           intersection_cost=intersection_cost, search_radius=search_radius,
                                           morton_bits=morton_bits, spatial_bin_count=spatial_bin_count, alpha=alpha,
                                           max_growth=max_growth, unsplit=unsplit, top_bits=top_bits,
                                           treelet_leaves=treelet_leaves, treelet_iterations=treelet_iterations,
-                                          min_subtree_prims=min_subtree_prims).items() if v is not None}
+                                          min_subtree_prims=min_subtree_prims, wide_cut=wide_cut).items()
+                    if v is not None}
         v = _as_n3(vertices, "vertices", "f")
         f = _as_n3(faces, "faces", "iu")
         impl = _IMPLS[_tree_dtype(dtype, v)]

@@ -198,6 +198,12 @@ BuildRecipe<T> make_recipe(const std::optional<std::string>& builder, const std:
             const long bits = nb::cast<long>(value);
             if (bits < 0) throw nb::value_error("top_bits must be in [3, 30]");
             r.hlbvh.top_bits = unsigned(bits);
+        } else if (key == "wide_cut") {
+            const std::string cut = nb::cast<std::string>(value);
+            if (cut == "auto") r.wide_cut = WideCut::automatic;
+            else if (cut == "greedy") r.wide_cut = WideCut::greedy;
+            else if (cut == "optimal") r.wide_cut = WideCut::optimal;
+            else throw nb::value_error(("wide_cut must be 'auto', 'greedy' or 'optimal', got '" + cut + "'").c_str());
         } else if (key == "treelet_leaves" || key == "treelet_iterations" || key == "min_subtree_prims") {
             if (!treelet)
                 throw nb::value_error((key + " applies to optimize='treelet', not '" + std::string(name(r.optimizer)) + "'").c_str());

@@ -192,3 +192,25 @@ def test_bench_builders_prints_a_checked_row_for_every_builder_and_optimizer(tmp
     out = capsys.readouterr().out
     for label in labels:
         assert f"| {label} " in out
+
+
+@pytest.mark.parametrize("builder", ["binned_sah", "lbvh", "ploc"])
+def test_wide_cut_is_chosen_by_name_and_every_cut_traces_like_the_oracle(builder, tmp_path):
+    V, F = GENERATED["soup"]()
+    cuts = {cut: boxwood.BVH(V, F, builder=builder, wide_cut=cut) for cut in ("greedy", "optimal", "auto")}
+    o, d = random_rays(V, 300, seed=22)
+    for cut, bvh in cuts.items():
+        assert_matches_oracle(V, F, bvh, o, d)
+        assert bvh.stats()["sah_cost"] == cuts["greedy"].stats()["sah_cost"], cut  # the same binary tree
+        P = np.random.default_rng(3).uniform(V.min(0), V.max(0), (200, 3))
+        ref = cuts["greedy"].closest_point(P)
+        np.testing.assert_allclose(bvh.closest_point(P).distance, ref.distance, rtol=1e-6, atol=1e-7)
+    nodes = {cut: bvh.stats()["wide_nodes"] for cut, bvh in cuts.items()}
+    assert nodes["optimal"] < nodes["greedy"]  # fuller nodes: the optimal cut is a different, smaller tree
+    assert nodes["auto"] == (nodes["greedy"] if builder in ("lbvh", "ploc") else nodes["optimal"])
+    # The cut is saved with the tree and comes back as it was.
+    path = tmp_path / "greedy.bvh"
+    cuts["greedy"].save(path)
+    assert boxwood.load(path).stats()["wide_nodes"] == nodes["greedy"]
+    with pytest.raises(ValueError, match="wide_cut"):
+        boxwood.BVH(V, F, builder=builder, wide_cut="best")

@@ -30,6 +30,8 @@ namespace boxwood {
 enum class BuilderKind { binned_sah, sweep_sah, lbvh, ploc, spatial_split, hlbvh };
 enum class OptimizerKind { none, reinsertion, treelet };
 enum class Quality { fast, balanced, high };
+// How the 8-wide form is cut from the binary tree (build/wide_collapse.hpp): automatic is optimal_wide_cut's choice.
+enum class WideCut { automatic, greedy, optimal };
 
 inline constexpr std::array<std::pair<BuilderKind, std::string_view>, 6> builder_names{{
     {BuilderKind::binned_sah, "binned_sah"},
@@ -84,6 +86,7 @@ struct BuildRecipe {
     // Float meshes (build_mesh_bvh): also build the 8-wide SIMD layout that ray queries use. Off saves its
     // memory (about 1.5x the triangles') and build time when only non-ray queries are wanted.
     bool wide = true;
+    WideCut wide_cut = WideCut::automatic;  // the wide form's cut (optimal_wide_cut)
     typename BinnedSahBuilder<T>::Config binned_sah{};
     typename SweepSahBuilder<T>::Config sweep_sah{};
     typename LbvhBuilder<T>::Config lbvh{};
@@ -100,11 +103,13 @@ struct BuildRecipe {
     BuildRecipe(const typename BinnedSahBuilder<T>::Config& config) : binned_sah(config) {}  // NOLINT: implicit
 };
 
-// Whether a recipe's wide form takes the optimal cut of its binary tree (mesh_bvh.hpp, refresh_wide): for the
-// top-down SAH builders and every optimized tree, built for the rays they will trace; not after LBVH, HLBVH and
-// PLOC alone, chosen for build speed (the cut's pass would add a sixth to an LBVH build of the dragon).
+// Whether a recipe's wide form takes the optimal cut of its binary tree (mesh_bvh.hpp, refresh_wide): the
+// recipe's wide_cut where it names one; automatically, for the top-down SAH builders and every optimized tree,
+// built for the rays they will trace, and not after LBVH, HLBVH and PLOC alone, chosen for build speed (the
+// cut's pass would add a sixth to an LBVH build of the dragon).
 template <class T>
 [[nodiscard]] bool optimal_wide_cut(const BuildRecipe<T>& recipe) {
+    if (recipe.wide_cut != WideCut::automatic) return recipe.wide_cut == WideCut::optimal;
     const bool fast = recipe.builder == BuilderKind::lbvh || recipe.builder == BuilderKind::hlbvh ||
                       recipe.builder == BuilderKind::ploc;
     return !fast || recipe.optimizer != OptimizerKind::none;
