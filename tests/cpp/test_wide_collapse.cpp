@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <limits>
@@ -123,6 +124,15 @@ std::vector<Case> cases() {
             t.push_back({{x, 0, 0}, {x + 9e4f, 0, 0}, {x, 9e4f, 0}});
         }
         out.push_back({"huge_tiny_flat", t, 8});
+    }
+    {
+        // Coordinates near the float limit: half areas overflow to infinity, and the optimal cut's costs with them.
+        std::vector<Triangle<float>> t;
+        for (int i = 0; i < 200; ++i) {
+            const float x = -3e38f + 3e36f * float(i), y = (i % 2 ? 1.0f : -1.0f) * 3e38f;
+            t.push_back({{x, y, 0}, {x + 1e36f, -y, 1e38f}, {x, 0, -3e38f}});
+        }
+        out.push_back({"near_float_max", t, 8});
     }
     return out;
 }
@@ -268,6 +278,7 @@ void check_optimal(const Case& c, const MeshBvh<float>& mesh, std::span<const Aa
             continue;
         }
         const double got = wide_cost<N>(o, mesh.bvh, 1.0, cl), greedy_cost = wide_cost<N>(g, mesh.bvh, 1.0, cl);
+        if (!std::isfinite(got)) continue;  // areas beyond the float range: only the structure is checked
         EXPECT_NEAR(got, least_cost<N>(mesh.bvh, leaf, 1.0, cl), 1e-4 * got);
         EXPECT_LE(got, greedy_cost * (1 + 1e-5));
     }
@@ -309,6 +320,15 @@ TEST(WideCollapse, EmptyInputAndBadConfig) {
     const MeshBvh<float> mesh = build_mesh_bvh<float>(make_soup(50, 1));
     EXPECT_THROW((void)WideCollapse<8>::collapse(mesh.bvh, {0}), std::invalid_argument);
     EXPECT_THROW((void)WideCollapse<8>::collapse(mesh.bvh, {17}), std::invalid_argument);
+    for (const float bad : {-1.0f, std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::infinity()}) {
+        WideCollapse<8>::Config c{8};
+        c.optimal = true;
+        c.node_cost = bad;
+        EXPECT_THROW((void)WideCollapse<8>::collapse(mesh.bvh, c), std::invalid_argument);
+        c.node_cost = 1;
+        c.leaf_cost = bad;
+        EXPECT_THROW((void)WideCollapse<8>::collapse(mesh.bvh, c), std::invalid_argument);
+    }
 }
 
 // The blocks of a WideMeshBvh hold each caller triangle exactly once, at its leaf, with the caller's index;

@@ -17,6 +17,7 @@
 // their roots, whatever the number of threads (children always follow their parent).
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <limits>
@@ -56,6 +57,9 @@ public:
                                              ThreadPool* pool = nullptr, std::vector<std::uint32_t>* slots = nullptr) {
         if (config.max_leaf_size < 1 || config.max_leaf_size > wide::max_leaf_count)
             throw std::invalid_argument("max_leaf_size must be in [1, 16]");
+        if (!(config.node_cost >= 0.0f && config.leaf_cost >= 0.0f && std::isfinite(config.node_cost) &&
+              std::isfinite(config.leaf_cost)))
+            throw std::invalid_argument("node_cost and leaf_cost must be finite and non-negative");
         if (bvh.prim_ids.size() > std::size_t{wide::max_leaf_first})
             throw std::invalid_argument("too many primitives for a wide BVH (limit 2^27 - 2)");
         WideBvh<N> out;
@@ -262,7 +266,8 @@ private:
         [[nodiscard]] float as_wide(const BinaryNode<float>& n, const std::array<float, N>& split) const {
             return cn * n.bounds().half_area() + split[N - 1];
         }
-        // How many of k lanes (k >= 2) go to inner node n's left child: the first j that reaches split[k - 1].
+        // How many of k lanes (k >= 2) go to inner node n's left child: the j of least cost, the first of equals
+        // (1 where every cost is NaN).
         [[nodiscard]] std::uint32_t lanes_left(const BinaryNode<float>& n, std::size_t k) const {
             const std::array<float, N>&dl = d[n.index], &dr = d[n.index + 1];
             std::uint32_t best = 1;
@@ -291,9 +296,11 @@ private:
             planned_lanes(n.index, j, lanes, size);
             planned_lanes(n.index + 1, k - j, lanes, size);
         }
-        // Whether a lane is a wide node (else a leaf): the greedy cut's rule, or the plan's cheaper choice.
+        // Whether a lane is a wide node (else a leaf): the greedy cut's rule, or the plan's cheaper choice. A
+        // subtree too large for one leaf is always a wide node, whatever the costs say (areas that overflow to
+        // infinity make them all equal, or NaN).
         [[nodiscard]] bool inner_lane(const Item& it) const {
-            if (plan.empty()) return openable(it);
+            if (plan.empty() || openable(it)) return openable(it);
             const BinaryNode<float>& n = nodes[it.node];
             return !n.is_leaf() && plan.as_wide(n, plan.splits(n)) < plan.as_leaf(n, below[it.node]);
         }
