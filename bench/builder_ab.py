@@ -3,7 +3,8 @@
     .venv/bin/python bench/builder_ab.py [--rounds 15] [--meshes sponza_dabrovic,sponza_crytek,sibenik,conference]
         [--recipes binned_sah,spatial_split,binned_sah+reinsertion]
 
-Each recipe is BUILDER or BUILDER+OPTIMIZER. For every mesh, every tree traces the protocol's diffuse rays
+Each recipe is BUILDER or BUILDER+OPTIMIZER, with @greedy or @optimal for the wide form's cut (default: the
+builder's, see boxwood.BVH's wide_cut). For every mesh, every tree traces the protocol's diffuse rays
 (docs/BENCHMARK_PROTOCOL.md: one cosine-weighted bounce per hit of the 1024x1024 camera) on 1 thread and on
 all; the trees take turns within each round, so that the machine's drift falls on all of them alike. Each
 tree's hits are checked against the first recipe's before anything is timed (ties on shared edges allowed:
@@ -28,9 +29,11 @@ from boxwood.cli import _tie_tolerant_disagreement  # the check bench --builders
 SCENES = Path(os.environ.get("BOXWOOD_SCENES", Path(__file__).resolve().parents[2] / "shared" / "scenes"))
 
 
-def parse_recipe(text: str) -> tuple[str, str | None]:
+def parse_recipe(text: str) -> tuple[str, str | None, str | None]:
+    """BUILDER[+OPTIMIZER][@WIDE_CUT] -> (builder, optimizer or None, wide_cut or None)."""
+    text, _, cut = text.partition("@")
     builder, _, optimizer = text.partition("+")
-    return builder, optimizer or None
+    return builder, optimizer or None, cut or None
 
 
 def measure(vertices: np.ndarray, faces: np.ndarray, recipes: list[str], rounds: int) -> list[dict]:
@@ -38,8 +41,8 @@ def measure(vertices: np.ndarray, faces: np.ndarray, recipes: list[str], rounds:
     camera = workloads.camera_rays(lo, hi, 1024, 1024)
     trees = []
     for text in recipes:
-        builder, optimizer = parse_recipe(text)
-        trees.append(boxwood.BVH(vertices, faces, builder=builder, optimize=optimizer))
+        builder, optimizer, cut = parse_recipe(text)
+        trees.append(boxwood.BVH(vertices, faces, builder=builder, optimize=optimizer, wide_cut=cut))
     origins, directions, _ = workloads.diffuse_rays(vertices, faces, *camera, trees[0].intersect(*camera))
     reference = trees[0].intersect(origins, directions)
     for text, bvh in zip(recipes, trees):
