@@ -19,6 +19,7 @@ import numpy as np
 
 import boxwood
 from boxwood import meshio, workloads
+from query_peers import copy_placement, fcl_model  # the same pairs as query_peers.py times
 
 SCENES = Path(os.environ.get("BOXWOOD_SCENES", Path(__file__).resolve().parents[2] / "shared" / "scenes"))
 
@@ -35,20 +36,15 @@ def main() -> None:
     lo, hi = workloads.bounds(V)
     diagonal, centre = float(np.linalg.norm(hi - lo)), (lo + hi) / 2
     bvh = boxwood.BVH(V, F)
-    model = fcl.BVHModel()
-    model.beginModel(len(V), len(F))
-    model.addSubModel(V.astype(np.float64), F.astype(np.int64))
-    model.endModel()
+    model = fcl_model(fcl, V, F)
     fixed = fcl.CollisionObject(model, fcl.Transform())
-    c, s = np.cos(0.5), np.sin(0.5)
-    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     impl, n = bvh._impl, args.calls
     for shift in (1.0, 2.0):
-        t = centre - R @ centre + np.array([shift * diagonal, 0.0, 0.0])
+        R, t = copy_placement(centre, diagonal, shift)
         T = np.hstack([R, t[:, None]])
         moved = fcl.CollisionObject(model, fcl.Transform(R, t))
 
-        def theirs():
+        def theirs(moved=moved):
             result = fcl.CollisionResult()
             fcl.collide(fixed, moved, fcl.CollisionRequest(num_max_contacts=10**8, enable_contact=True), result)
             return result

@@ -59,6 +59,26 @@ TOLERANCE = 1e-5  # of the bounding-box diagonal (protocol)
 AGREE_FRACTION = 0.999  # signs and occupancy
 
 
+# --- mesh pairs (python-fcl) ----------------------------------------------------------------------------------------
+
+
+def fcl_model(fcl, V: np.ndarray, F: np.ndarray):
+    """python-fcl's BVHModel (OBBRSS) of a mesh, in float64 and int64 as it takes them."""
+    model = fcl.BVHModel()
+    model.beginModel(len(V), len(F))
+    model.addSubModel(V.astype(np.float64), F.astype(np.int64))
+    model.endModel()
+    return model
+
+
+def copy_placement(centre: np.ndarray, diagonal: float, shift: float) -> tuple[np.ndarray, np.ndarray]:
+    """(R, t) placing a mesh's copy: rotated 0.5 rad about z through the box centre, shifted along x by `shift`
+    box diagonals."""
+    c, s = np.cos(0.5), np.sin(0.5)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return R, centre - R @ centre + np.array([shift * diagonal, 0.0, 0.0])
+
+
 # --- oracle ---------------------------------------------------------------------------------------------------------
 
 
@@ -446,17 +466,12 @@ def bench_pairs(name, path, args, table, skipped):
     tol = TOLERANCE * diagonal
     centre = (lo + hi) / 2
     bvh = boxwood.BVH(V, F)
-    model = fcl.BVHModel()
-    model.beginModel(len(V), len(F))
-    model.addSubModel(V.astype(np.float64), F.astype(np.int64))
-    model.endModel()
+    model = fcl_model(fcl, V, F)
     fixed = fcl.CollisionObject(model, fcl.Transform())
-    angle = 0.5
-    R = np.array([[np.cos(angle), -np.sin(angle), 0.0], [np.sin(angle), np.cos(angle), 0.0], [0.0, 0.0, 1.0]])
     thread_counts = sorted({1, boxwood.get_num_threads()})
     tris = f"{len(F):,}"
     for shift in args.shifts:
-        t = centre - R @ centre + np.array([shift * diagonal, 0.0, 0.0])
+        R, t = copy_placement(centre, diagonal, shift)
         transform = np.hstack([R, t[:, None]])
         moved = fcl.CollisionObject(model, fcl.Transform(R, t))
 
