@@ -210,13 +210,18 @@ def _placed(V, F, M):
     return (V @ M[:, :3].T + M[:, 3])[F]
 
 
+def _sphere_and_box(dtype):
+    """The two meshes of the pair tests in `dtype`: (V, F, its BVH) for an icosphere and for a box."""
+    V, F = icosphere()
+    Vb, Fb = box()
+    V, Vb = V.astype(dtype), Vb.astype(dtype)
+    return (V, F, boxwood.BVH(V, F)), (Vb, Fb, boxwood.BVH(Vb, Fb))
+
+
 @pytest.mark.parametrize("dtype", DTYPES)
 def test_collide_and_distance_match_brute_force(dtype):
-    V, F = icosphere()
-    a = boxwood.BVH(V.astype(dtype), F)
-    Vb, Fb = box()
-    b = boxwood.BVH(Vb.astype(dtype), Fb)
-    Ta = V.astype(dtype).astype(np.float64)[F]
+    (V, F, a), (Vb, Fb, b) = _sphere_and_box(dtype)
+    Ta = V.astype(np.float64)[F]
     for seed, shift in enumerate([(0.9, 0.2, 0.1), (0.3, -0.2, 0.4), (3.0, 0.0, 0.0)]):
         _, M = rigid(seed, shift)
         Tb = _placed(Vb.astype(dtype).astype(np.float64), Fb, M)
@@ -248,10 +253,7 @@ def test_collide_and_distance_match_brute_force(dtype):
 def test_collide_of_meshes_apart_keeps_every_check(dtype):
     # Meshes whose root boxes are apart are answered before the pool and the GIL's release (queries.hpp,
     # may_collide): the answer must be the same fresh empty array, and every argument still checked.
-    V, F = icosphere()
-    a = boxwood.BVH(V.astype(dtype), F)
-    Vb, Fb = box()
-    b = boxwood.BVH(Vb.astype(dtype), Fb)
+    (V, F, a), (Vb, Fb, b) = _sphere_and_box(dtype)
     _, M = rigid(2, (3.0, 0.0, 0.0))
     Ta, Tb = V.astype(np.float64)[F], _placed(Vb.astype(np.float64), Fb, M)
     assert len(colliding_pairs(Ta, Tb)) == 0
