@@ -402,7 +402,8 @@ void expect_compressed_contains(const WideMeshBvh<WideNode<8>>& exact, const Wid
             comp_area += area(c);
         }
     // Outward rounding costs area, but on an 8-bit grid only a little (a loose bound: it must not blow up).
-    if (area_bound > 0) {
+    // Boxes reaching past the float range (near_float_max: infinite planes) have no finite area to bound.
+    if (area_bound > 0 && std::isfinite(exact_area)) {
         EXPECT_LE(comp_area, exact_area * area_bound) << what;
     }
 }

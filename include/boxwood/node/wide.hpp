@@ -139,10 +139,13 @@ struct alignas(32) CompressedWideNode {
             for (std::size_t a = 0; a < 3; ++a) {
                 const float s = scale(c.exponent[a]), o = c.origin[a];
                 auto dec = [&](int q) { return o + float(q) * s; };
-                int ql = int(std::clamp(std::floor((b.lo[a] - o) / s), 0.0f, 255.0f));
+                // The first guesses, in [0, 255] whatever the quotient: a NaN (boxes whose extents overflow to
+                // infinity) starts from the outermost step, never from an int conversion of NaN.
+                const float gl = std::floor((b.lo[a] - o) / s), gh = std::ceil((b.hi[a] - o) / s);
+                int ql = gl > 0.0f ? (gl < 255.0f ? int(gl) : 255) : 0;
                 while (ql > 0 && dec(ql) > b.lo[a]) --ql;
                 while (ql < 255 && dec(ql + 1) <= b.lo[a]) ++ql;
-                int qh = int(std::clamp(std::ceil((b.hi[a] - o) / s), 0.0f, 255.0f));
+                int qh = gh < 255.0f ? (gh > 0.0f ? int(gh) : 0) : 255;
                 while (qh < 255 && dec(qh) < b.hi[a]) ++qh;
                 while (qh > 0 && dec(qh - 1) >= b.hi[a]) --qh;
                 c.q[a][l] = std::uint8_t(ql);
