@@ -25,6 +25,7 @@
 #include <vector>
 
 #include "boxwood/build/node_storage.hpp"
+#include "boxwood/build/relayout.hpp"
 #include "boxwood/build/config.hpp"
 #include "boxwood/bvh.hpp"
 #include "boxwood/node/wide.hpp"
@@ -191,8 +192,7 @@ private:
         [[nodiscard]] bool empty() const { return d.empty(); }
 
         // An empty plan where the tree does not allow one (a leaf above max_leaf, a child before its parent).
-        // With a pool, the subtrees below a frontier of about 8 per thread are solved as parallel tasks, each
-        // in the reverse of its preorder (children before parents), then the nodes above them the same way.
+        // Children before parents, subtrees in parallel (relayout.hpp's bottom_up, as the leaf collapse).
         [[nodiscard]] static Optimal plan(const std::vector<BinaryNode<float>>& nodes, const std::vector<std::uint32_t>& below,
                                           std::uint32_t max_leaf, float cn, float cl, ThreadPool* pool = nullptr) {
             const std::size_t m = nodes.size();
@@ -203,39 +203,14 @@ private:
             Optimal o;
             o.cn = cn, o.cl = cl, o.max_leaf = max_leaf;
             resize_huge(o.d, m);
-            const std::size_t threads = pool ? pool->size() : 1;
-            if (threads == 1) {
-                for (std::size_t i = m; i-- > 0;) o.solve(nodes[i], std::uint32_t(i), below[i]);
-                return o;
-            }
-            const std::uint32_t grain = std::max<std::uint32_t>(below[0] / std::uint32_t(threads * 8), 4096);
-            std::vector<std::uint32_t> top, frontier, stack{0};
-            while (!stack.empty()) {
-                const std::uint32_t i = stack.back();
-                stack.pop_back();
-                if (below[i] <= grain || nodes[i].is_leaf()) {
-                    frontier.push_back(i);
-                    continue;
-                }
-                top.push_back(i);
-                stack.push_back(nodes[i].index + 1);
-                stack.push_back(nodes[i].index);
-            }
-            parallel_for(pool, 0, frontier.size(), 1, [&](std::size_t b, std::size_t e) {
-                std::vector<std::uint32_t> order, walk;
-                for (std::size_t f = b; f < e; ++f) {
-                    order.clear();
-                    walk.assign(1, frontier[f]);
-                    while (!walk.empty()) {
-                        const std::uint32_t i = walk.back();
-                        walk.pop_back();
-                        order.push_back(i);
-                        if (!nodes[i].is_leaf()) walk.insert(walk.end(), {nodes[i].index + 1, nodes[i].index});
-                    }
-                    for (std::size_t k = order.size(); k-- > 0;) o.solve(nodes[order[k]], order[k], below[order[k]]);
-                }
-            });
-            for (std::size_t k = top.size(); k-- > 0;) o.solve(nodes[top[k]], top[k], below[top[k]]);
+            detail::bottom_up(
+                0,
+                [&](std::uint32_t i, std::uint32_t c[2]) {
+                    if (nodes[i].is_leaf()) return false;
+                    c[0] = nodes[i].index, c[1] = nodes[i].index + 1;
+                    return true;
+                },
+                [&](std::uint32_t i) { o.solve(nodes[i], i, below[i]); }, pool);
             return o;
         }
 
@@ -300,7 +275,7 @@ private:
         // subtree too large for one leaf is always a wide node, whatever the costs say (areas that overflow to
         // infinity make them all equal, or NaN).
         [[nodiscard]] bool inner_lane(const Item& it) const {
-            if (plan.empty() || openable(it)) return openable(it);
+            if (openable(it) || plan.empty()) return openable(it);
             const BinaryNode<float>& n = nodes[it.node];
             return !n.is_leaf() && plan.as_wide(n, plan.splits(n)) < plan.as_leaf(n, below[it.node]);
         }
