@@ -444,9 +444,10 @@ TEST_F(PacketTest, BatchesGiveTheSameResultsWithPacketsOnAndOff) {
 }
 
 // Groups of eight rays from nearby points in every direction (as diffuse bounces are), with varied intervals:
-// the hybrid walks give what occluded() and intersect() give every ray; returns the groups they took.
+// the hybrid walks give what occluded() and intersect() give every ray; returns the groups they took. `isa`
+// picks the walk's leaf test and the kernel it hands rays to (AVX2: a block at a time; AVX-512: two).
 std::size_t compare_hybrid(const MeshBvh<float>& mesh, const std::vector<Triangle<float>>& tris, std::uint32_t seed,
-                           std::size_t groups, bool oracle) {
+                           std::size_t groups, bool oracle, Isa isa = Isa::best) {
     Aabb<float> box;
     for (const auto& t : tris) box.extend(t.bounds());
     const V e = box.hi - box.lo;
@@ -466,14 +467,14 @@ std::size_t compare_hybrid(const MeshBvh<float>& mesh, const std::vector<Triangl
             if (n % 5 == 2) ray.tmin = 0.02f * e.x * u(rng);
         }
         bool got[packet_width];
-        if (!occluded_hybrid(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, got)) {
+        if (!occluded_hybrid(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, got, inf, nullptr, isa)) {
             ADD_FAILURE() << "group " << n << ": finite rays without zero components were declined";
             return taken;
         }
         ++taken;
         Hit<float> hits[packet_width];
         HybridStats stats;
-        EXPECT_TRUE(intersect_hybrid(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, hits, inf, &stats)) << n;
+        EXPECT_TRUE(intersect_hybrid(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, hits, inf, &stats, isa)) << n;
         EXPECT_GT(stats.nodes + stats.alone, 0u);
         for (std::size_t k = 0; k < packet_width; ++k) {
             expect_same_hit(mesh, tris, rays[k], hits[k], intersect(mesh.wide, rays[k]), n * packet_width + k);
@@ -496,8 +497,11 @@ TEST_F(PacketTest, HybridWalksEqualSingleRaysAndTheOracle) {
     for (std::uint32_t seed : {3u, 4u}) {
         const auto tris = spheres_and_soup(seed);
         const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
-        EXPECT_EQ(compare_hybrid(mesh, tris, seed, sanitized_scale(400), true), sanitized_scale(400));
-        if (HasFailure()) return;
+        for (Isa isa : {Isa::avx2, Isa::avx512}) {
+            if (!cpu_supports(isa)) continue;
+            EXPECT_EQ(compare_hybrid(mesh, tris, seed, sanitized_scale(400), true, isa), sanitized_scale(400)) << name(isa);
+            if (HasFailure()) return;
+        }
     }
     // It declines groups with a ray it cannot take, writing nothing: the batch traces those alone.
     const auto tris = spheres_and_soup(3);
@@ -629,7 +633,8 @@ std::size_t for_shared_meshes(F&& f) {
 
 TEST_F(PacketTest, SharedMeshesHybridWalksEqualSingleRays) {
     const std::size_t meshes = for_shared_meshes([](const char*, const auto& tris, const MeshBvh<float>& mesh) {
-        compare_hybrid(mesh, tris, 21, sanitized_scale(2000), false);
+        for (Isa isa : {Isa::avx2, Isa::avx512})
+            if (cpu_supports(isa)) compare_hybrid(mesh, tris, 21, sanitized_scale(2000), false, isa);
     });
     if (meshes == 0) GTEST_SKIP() << "no shared meshes here (under CI they are required and load_shared throws)";
 }

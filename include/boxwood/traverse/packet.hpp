@@ -573,6 +573,66 @@ template <bool AnyHit>
     return &wide_avx2::wide_kernel_from<wide_avx2::Lanes<8>, WideNode<8>, AnyHit>;
 }
 
+// The block test a hybrid walk runs at a leaf for each active ray (its precomputed BlockRay): blocks
+// [first, end) within [tmin, tmax]. Closest hit: the nearest hit into `hit` and tmax lowered to its t, returning
+// whether there was one; any hit: whether there is one. Per ISA like the kernel the rays are handed to
+// (hybrid_alone), so that a leaf costs a ray what it costs alone: AVX-512 takes two blocks a pass, as the
+// single-ray AVX-512 kernel does, with the same hits (ties between blocks to the first, as in sequence).
+template <bool AnyHit>
+using HybridLeaf = bool (*)(const BlockRay& br, const TriangleBlock* blocks, std::uint32_t first, std::uint32_t end,
+                            float tmin, float& tmax, Hit<float>& hit);
+template <bool AnyHit>
+BOXWOOD_TARGET_AVX2 bool hybrid_leaf_avx2(const BlockRay& br, const TriangleBlock* blocks, std::uint32_t first,
+                                          std::uint32_t end, float tmin, float& tmax, Hit<float>& hit) {
+    bool found = false;
+    for (std::uint32_t b = first; b < end; ++b) {
+        __m128 t4, u4, v4;
+        const unsigned m = intersect_block_avx2(br, blocks[b], tmin, tmax, t4, u4, v4);
+        if (!m) continue;
+        if constexpr (AnyHit) return true;
+        hit = nearest_block_hit(m, t4, u4, v4, blocks[b]);
+        tmax = hit.t;
+        found = true;
+    }
+    return found;
+}
+template <bool AnyHit>
+BOXWOOD_TARGET_AVX512 bool hybrid_leaf_avx512(const BlockRay& br, const TriangleBlock* blocks, std::uint32_t first,
+                                              std::uint32_t end, float tmin, float& tmax, Hit<float>& hit) {
+    bool found = false;
+    std::uint32_t b = first;
+    for (; b + 1 < end; b += 2) {
+        BlockPairHits h;
+        __m256 t8, u8, v8;
+        h.mask = intersect_block_pair_avx512(br, blocks[b], blocks[b + 1], tmin, tmax, t8, u8, v8);
+        if (!h.mask) continue;
+        if constexpr (AnyHit) return true;
+        _mm256_storeu_ps(h.t, t8);
+        _mm256_storeu_ps(h.u, u8);
+        _mm256_storeu_ps(h.v, v8);
+        const unsigned l = h.nearest();
+        hit = Hit<float>{h.t[l], blocks[b + (l >> 2)].prim[l & 3u], h.u[l], h.v[l]};
+        tmax = hit.t;
+        found = true;
+    }
+    if (b < end) {
+        __m128 t4, u4, v4;
+        const unsigned m = intersect_block_avx2(br, blocks[b], tmin, tmax, t4, u4, v4);
+        if (m) {
+            if constexpr (AnyHit) return true;
+            hit = nearest_block_hit(m, t4, u4, v4, blocks[b]);
+            tmax = hit.t;
+            found = true;
+        }
+    }
+    return found;
+}
+template <bool AnyHit>
+[[nodiscard]] inline HybridLeaf<AnyHit> hybrid_leaf(Isa isa) {
+    if (resolve(isa) == Isa::avx512) return &hybrid_leaf_avx512<AnyHit>;
+    return &hybrid_leaf_avx2<AnyHit>;
+}
+
 // The hybrid walk for eight rays of any directions (diffuse bounces, shadow rays from nearby points), in the
 // manner of Embree's "hybrid" packet kernels (Benthin, Wald, Woop, Ernst, Mark, "Combining Single and
 // Packet-Ray Tracing for Arbitrary Ray Distributions on the Intel MIC Architecture", IEEE TVCG 18(9), 2012).
@@ -581,7 +641,7 @@ template <bool AnyHit>
 // its loop are shared by the rays that reach it; for closest hit each pushed child keeps the rays' entry
 // distances, and a ray drops it when popped once its own tmax has passed them. Once no more than
 // hybrid_switch_any (or _closest) rays are active at a node, each goes on alone from there (wide_kernel_from). At a leaf each
-// active ray runs the single-ray block test. So each ray gets what occluded() / intersect() give it (the prim
+// active ray runs the single-ray block test (`leaf`, hybrid_leaf's for the ISA). So each ray gets what occluded() / intersect() give it (the prim
 // too but between exact ties of t). Any hit pushes a node's children in lane order; closest hit pushes them
 // farthest first by the smallest entry distance of the rays that enter each.
 // Any hit (AnyHit: fills occluded[0..8)) or closest hit (fills hits[0..8)); returns false, writing nothing,
@@ -589,7 +649,7 @@ template <bool AnyHit>
 template <bool AnyHit>
 BOXWOOD_TARGET_AVX2 bool hybrid_kernel(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays,
                                        float max_origin_spread, Hit<float>* hits, bool* occluded, HybridStats* stats,
-                                       HybridAlone<AnyHit> alone) {
+                                       HybridAlone<AnyHit> alone, HybridLeaf<AnyHit> leaf) {
     constexpr std::size_t N = packet_width;
     HybridRays h;
     if (!hybrid_rays(rays, max_origin_spread, h)) return false;
@@ -669,18 +729,13 @@ BOXWOOD_TARGET_AVX2 bool hybrid_kernel(const WideNode<8>* nodes, const TriangleB
             const std::uint32_t first = wide::leaf_first(cur.word), end = first + wide::leaf_count(cur.word);
             for (unsigned m = active; m; m &= m - 1) {
                 const unsigned k = unsigned(__builtin_ctz(m));
-                for (std::uint32_t b = first; b < end; ++b) {
-                    __m128 t4, u4, v4;
-                    const unsigned hit = intersect_block_avx2(h.br[k], blocks[b], h.tmin_s[k], tmax_s[k], t4, u4, v4);
-                    if (!hit) continue;
-                    if constexpr (AnyHit) {
-                        occluded[k] = true;
-                        live &= ~(1u << k);
-                        break;
-                    } else {
-                        hits[k] = nearest_block_hit(hit, t4, u4, v4, blocks[b]);
-                        tmax_s[k] = hits[k].t;
-                    }
+                Hit<float> hit;
+                if (!leaf(h.br[k], blocks, first, end, h.tmin_s[k], tmax_s[k], hit)) continue;
+                if constexpr (AnyHit) {
+                    occluded[k] = true;
+                    live &= ~(1u << k);
+                } else {
+                    hits[k] = hit;
                 }
             }
             if constexpr (!AnyHit) box_tmax = widen_far(_mm256_load_ps(tmax_s));
@@ -707,13 +762,13 @@ inline void intersect_packet(const WideNode<8>* nodes, const TriangleBlock* bloc
 // Any hit for rays[0..8) of any directions by the hybrid walk (detail::hybrid_kernel, which says when it
 // declines: then it returns false and writes nothing). Requires packets_supported().
 // `isa` picks the single-ray kernel that rays handed over run (detail::hybrid_alone; best: AVX-512 where the CPU
-// has it); the walk itself is AVX2.
+// has it) and the walk's leaf test (hybrid_leaf); the walk itself is AVX2.
 inline bool occluded_hybrid(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, bool* occluded,
                             float max_origin_spread = std::numeric_limits<float>::infinity(), HybridStats* stats = nullptr,
                             Isa isa = Isa::best) {
 #if BOXWOOD_X86
     return detail::hybrid_kernel<true>(nodes, blocks, rays, max_origin_spread, nullptr, occluded, stats,
-                                       detail::hybrid_alone<true>(isa));
+                                       detail::hybrid_alone<true>(isa), detail::hybrid_leaf<true>(isa));
 #else
     (void)nodes, (void)blocks, (void)rays, (void)occluded, (void)max_origin_spread, (void)stats, (void)isa;
     return false;
@@ -727,7 +782,7 @@ inline bool intersect_hybrid(const WideNode<8>* nodes, const TriangleBlock* bloc
                              Isa isa = Isa::best) {
 #if BOXWOOD_X86
     return detail::hybrid_kernel<false>(nodes, blocks, rays, max_origin_spread, hits, nullptr, stats,
-                                        detail::hybrid_alone<false>(isa));
+                                        detail::hybrid_alone<false>(isa), detail::hybrid_leaf<false>(isa));
 #else
     (void)nodes, (void)blocks, (void)rays, (void)hits, (void)max_origin_spread, (void)stats, (void)isa;
     return false;
