@@ -193,8 +193,14 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, 
                 if (good[k]) write(std::size_t(index[k]), rays[k], out[k]);
         });
     } else {
+        // The batch's probe first (packet.hpp: whether the chunks try the hybrid walk at all).
+        const double min_shared = std::is_same_v<Result, bool> ? hybrid_probe_min_shared_any : hybrid_probe_min_shared_closest;
+        const bool walk = !packets || hybrid_worth_trying(count, Isa::best, min_shared, [&](std::size_t i, HybridProbe& probe) {
+            Result scratch[packet_width];
+            (void)packet(i, scratch, probe);
+        });
         parallel_for(pool, 0, count, options.chunk_for(count, packets), [&](std::size_t b, std::size_t e) {
-            HybridChoice hybrid;  // per chunk, so that the choice does not depend on the thread count
+            HybridChoice hybrid(Isa::best, walk);  // per chunk, so that the choice does not depend on the thread count
             for_each_group(b, e, packets, [&](std::size_t i) {
                 // A packet is only ever made of good rays (make_packet checks them in lanes), so the rays of a
                 // packet need no check of their own (it was a tenth of a camera ray's time); the others are
@@ -234,7 +240,7 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
                     if constexpr (AnyHit) return any;
                     else return hit;
                 },
-                [&](std::size_t i, Result* results, HybridChoice& hybrid) {
+                [&](std::size_t i, Result* results, auto& hybrid) {
                     RayPacket p;
                     Ray<T> rays[packet_width];
                     bool made;
@@ -266,7 +272,7 @@ void trace_each(const MeshBvh<T>& mesh, std::size_t count, RayAt& ray_at, Write&
             if constexpr (AnyHit) return occluded(mesh.bvh, tris, ray, c);
             else return intersect(mesh.bvh, tris, ray, c);
         },
-        [](std::size_t, auto*, HybridChoice&) { return false; }, false, write, pool, options, counters,
+        [](std::size_t, auto*, auto&) { return false; }, false, write, pool, options, counters,
         mesh.bvh.nodes.empty() ? Aabb<T>{} : mesh.bvh.nodes[0].bounds(), tree_bytes(mesh.bvh, tris));
 }
 }  // namespace detail

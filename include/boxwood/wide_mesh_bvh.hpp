@@ -327,16 +327,30 @@ void intersect_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> r
         hits[i] = {};
         if (!bvh.empty()) kernel(bvh.nodes.data(), bvh.blocks.data(), rays[i], hits[i], c);
     };
-    parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size(), spread >= 0.0f), [&](std::size_t b, std::size_t e) {
-        [[maybe_unused]] HybridChoice hybrid(isa);  // per chunk (packet.hpp)
-        for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
-            if constexpr (std::is_same_v<Node, WideNode<8>>) {
-                if (RayPacket p; make_packet(&rays[i], spread, p)) {
-                    intersect_packet(bvh.nodes.data(), bvh.blocks.data(), p, &hits[i]);
-                    return true;
-                }
-                if (hybrid.intersect(bvh.nodes.data(), bvh.blocks.data(), &rays[i], hybrid_origin_spread * spread, &hits[i])) return true;
+    // Rays [i, i + 8) as one packet or one hybrid walk into out[0..8) (`hybrid`: the chunk's HybridChoice, or the
+    // batch's HybridProbe), or false.
+    [[maybe_unused]] auto together = [&](std::size_t i, auto& hybrid, Hit<float>* out) {
+        if constexpr (std::is_same_v<Node, WideNode<8>>) {
+            if (RayPacket p; make_packet(&rays[i], spread, p)) {
+                intersect_packet(bvh.nodes.data(), bvh.blocks.data(), p, out);
+                return true;
             }
+            return hybrid.intersect(bvh.nodes.data(), bvh.blocks.data(), &rays[i], hybrid_origin_spread * spread, out);
+        }
+        return false;
+    };
+    bool walk = true;
+    if constexpr (std::is_same_v<Node, WideNode<8>>) {
+        if (spread >= 0.0f)
+            walk = hybrid_worth_trying(rays.size(), isa, hybrid_probe_min_shared_closest, [&](std::size_t i, HybridProbe& probe) {
+                Hit<float> scratch[packet_width];
+                (void)together(i, probe, scratch);
+            });
+    }
+    parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size(), spread >= 0.0f), [&](std::size_t b, std::size_t e) {
+        [[maybe_unused]] HybridChoice hybrid(isa, walk);  // per chunk (packet.hpp)
+        for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
+            if (together(i, hybrid, &hits[i])) return true;
             for (std::size_t k = i; k < i + packet_width; ++k) single(k);
             return false;
         }, single);
@@ -363,17 +377,30 @@ void occluded_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> ra
         Hit<float> unused;
         result[i] = !bvh.empty() && kernel(bvh.nodes.data(), bvh.blocks.data(), rays[i], unused, c);
     };
-    parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size(), spread >= 0.0f), [&](std::size_t b, std::size_t e) {
-        [[maybe_unused]] HybridChoice hybrid(isa);  // per chunk (packet.hpp)
-        for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
-            if constexpr (std::is_same_v<Node, WideNode<8>>) {
-                if (RayPacket p; make_packet(&rays[i], spread, p)) {
-                    occluded_packet(bvh.nodes.data(), bvh.blocks.data(), p, &result[i]);
-                    return true;
-                }
-                // Incoherent rays still walk together where the hybrid walk takes them (packet.hpp).
-                if (hybrid.occluded(bvh.nodes.data(), bvh.blocks.data(), &rays[i], hybrid_origin_spread * spread, &result[i])) return true;
+    // As intersect_batch's: one packet or one hybrid walk (incoherent rays still walk together where the walk
+    // takes them, packet.hpp), or false.
+    [[maybe_unused]] auto together = [&](std::size_t i, auto& hybrid, bool* out) {
+        if constexpr (std::is_same_v<Node, WideNode<8>>) {
+            if (RayPacket p; make_packet(&rays[i], spread, p)) {
+                occluded_packet(bvh.nodes.data(), bvh.blocks.data(), p, out);
+                return true;
             }
+            return hybrid.occluded(bvh.nodes.data(), bvh.blocks.data(), &rays[i], hybrid_origin_spread * spread, out);
+        }
+        return false;
+    };
+    bool walk = true;
+    if constexpr (std::is_same_v<Node, WideNode<8>>) {
+        if (spread >= 0.0f)
+            walk = hybrid_worth_trying(rays.size(), isa, hybrid_probe_min_shared_any, [&](std::size_t i, HybridProbe& probe) {
+                bool scratch[packet_width];
+                (void)together(i, probe, scratch);
+            });
+    }
+    parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size(), spread >= 0.0f), [&](std::size_t b, std::size_t e) {
+        [[maybe_unused]] HybridChoice hybrid(isa, walk);  // per chunk (packet.hpp)
+        for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
+            if (together(i, hybrid, &result[i])) return true;
             for (std::size_t k = i; k < i + packet_width; ++k) single(k);
             return false;
         }, single);

@@ -631,6 +631,50 @@ std::size_t for_shared_meshes(F&& f) {
     return meshes;
 }
 
+// The batch's probe (hybrid_worth_trying): small batches are not probed; large ones walk hybrid_probe_groups
+// groups of eight spread over the batch, inside it; the rule is HybridChoice's at the part asked for; and a
+// chunk told no (HybridChoice(isa, false)) neither walks nor samples. That a batch gives the same results with the
+// walk or without is BatchesTakeTheHybridWalkAndAgree's (its 4,096 rays are probed) and the shared meshes' tests.
+TEST_F(PacketTest, TheBatchProbeWalksGroupsSpreadOverTheBatch) {
+    std::size_t calls = 0;
+    EXPECT_TRUE(hybrid_worth_trying(hybrid_probe_min - 1, Isa::best, 1.0, [&](std::size_t, HybridProbe&) { ++calls; }));
+    EXPECT_EQ(calls, 0u);
+    for (std::size_t count : {hybrid_probe_min, std::size_t(10001), std::size_t(1) << 20}) {
+        std::vector<std::size_t> at;
+        // No group walks (nothing recorded): worth trying, whatever the part.
+        EXPECT_TRUE(hybrid_worth_trying(count, Isa::best, 1.0, [&](std::size_t i, HybridProbe&) { at.push_back(i); }));
+        ASSERT_EQ(at.size(), hybrid_probe_groups) << count;
+        for (std::size_t j = 0; j < at.size(); ++j) {
+            EXPECT_EQ(at[j] % packet_width, 0u) << count;
+            EXPECT_LE(at[j] + packet_width, count) << count;
+            if (j > 0) {
+                EXPECT_GT(at[j], at[j - 1]) << count;
+            }
+        }
+        EXPECT_GT(at.back(), count / 2) << "spread over the batch, not its start";
+    }
+    HybridProbe p(Isa::best);
+    p.stats.rays = 93, p.stats.alone = 7;
+    EXPECT_TRUE(p.worth(0.93));
+    EXPECT_FALSE(p.worth(0.94));
+    p.stats.rays = 0, p.stats.alone = 10;
+    EXPECT_FALSE(p.worth(0.0 + 1e-9));
+
+    // Eight rays from one point, which a default choice walks; a choice told no does not.
+    const MeshBvh<float> mesh = build_mesh_bvh<float>(make_sphere(3, {0, 0, 0}, 10.0f).triangles());
+    Ray<float> rays[packet_width];
+    std::mt19937 rng(5);
+    std::normal_distribution<float> g;
+    for (auto& r : rays) r = {{0, 0, 0}, 0.0f, {g(rng), g(rng), g(rng)}, inf};
+    Hit<float> hits[packet_width];
+    HybridChoice yes(Isa::best), no(Isa::best, false);
+    EXPECT_TRUE(yes.intersect(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, inf, hits));
+    EXPECT_FALSE(no.intersect(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, inf, hits));
+    bool any[packet_width];
+    EXPECT_FALSE(no.occluded(mesh.wide.nodes.data(), mesh.wide.blocks.data(), rays, inf, any));
+    EXPECT_EQ(no.stats.rays + no.stats.alone, 0u);
+}
+
 TEST_F(PacketTest, SharedMeshesHybridWalksEqualSingleRays) {
     const std::size_t meshes = for_shared_meshes([](const char*, const auto& tris, const MeshBvh<float>& mesh) {
         for (Isa isa : {Isa::avx2, Isa::avx512})

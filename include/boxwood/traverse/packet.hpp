@@ -808,7 +808,9 @@ struct HybridChoice {
     bool on = true;
     Isa isa = Isa::best;  // the single-ray kernels' (a batch's forced ISA), for the rays a walk hands over
     HybridChoice() = default;
-    explicit HybridChoice(Isa kernels) : isa(kernels) {}
+    // allowed false (the batch's probe said no, hybrid_worth_trying): the chunk never walks, nor samples.
+    explicit HybridChoice(Isa kernels, bool allowed = true)
+        : tried(allowed ? 0 : hybrid_sample), on(allowed), isa(kernels) {}
     // intersect_hybrid / occluded_hybrid while the choice is on, learning from the sample; false when the rays
     // go alone.
     // The origins may lie max_origin_spread apart (the batches allow hybrid_origin_spread times a packet's).
@@ -829,6 +831,53 @@ private:
         return walked;
     }
 };
+
+// A batch's first look at whether its incoherent rays walk together (hybrid_worth_trying): the hybrid walk of
+// every group it is given, with HybridChoice's interface, counting what each shares.
+struct HybridProbe {
+    HybridStats stats;
+    Isa isa = Isa::best;
+    explicit HybridProbe(Isa kernels) : isa(kernels) {}
+    bool intersect(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, float max_origin_spread,
+                   Hit<float>* hits) {
+        return intersect_hybrid(nodes, blocks, rays, hits, max_origin_spread, &stats, isa);
+    }
+    bool occluded(const WideNode<8>* nodes, const TriangleBlock* blocks, const Ray<float>* rays, float max_origin_spread,
+                  bool* result) {
+        return occluded_hybrid(nodes, blocks, rays, result, max_origin_spread, &stats, isa);
+    }
+    // HybridChoice's rule over every walk seen, at least min_shared of the node visits shared; true when none
+    // was walked (every group a packet, or declined).
+    [[nodiscard]] bool worth(double min_shared) const {
+        return stats.rays + stats.alone == 0 || double(stats.rays) >= min_shared * double(stats.rays + stats.alone);
+    }
+};
+
+// Batches of at least hybrid_probe_min rays first walk hybrid_probe_groups groups spread evenly over the batch
+// (group(i, probe) traces rays [i, i + 8) as the batch's group step would, into scratch: the chunks trace them
+// again), and where those walks share less than a part of their node visits no chunk tries the walk. Where the
+// probe finds it worth trying, each chunk still samples its own rays as before (HybridChoice). The probe's
+// groups depend on the count alone, so no result depends on the threads.
+//
+// The parts, from the protocol's diffuse rays on nine shared meshes (2026-12-25, docs/BENCHMARKS.md, "The
+// batch's probe"): closest hit gained from the walk only on Crytek Sponza (probe 0.96 shared: +5%), was level on
+// the conference room (0.90) and lost 3-12% on the rest (Sibenik 0.86, Dabrovic Sponza 0.82, the scans
+// 0.63-0.79), where each chunk's own sample (its first hybrid_sample groups, walked at about twice their cost
+// alone) kept the walk on or cost 4-8% of the batch finding it should not; any hit gained on meshes with 0.80-0.96
+// shared (the bunny, the turbine blade, Crytek Sponza, Sibenik) and lost 2-3% below 0.72, so it keeps the chunks'
+// part.
+inline constexpr std::size_t hybrid_probe_groups = 16;
+inline constexpr std::size_t hybrid_probe_min = 4096;
+inline constexpr double hybrid_probe_min_shared_closest = 0.93;
+inline constexpr double hybrid_probe_min_shared_any = hybrid_min_shared;
+template <class Group>
+[[nodiscard]] bool hybrid_worth_trying(std::size_t count, Isa isa, double min_shared, Group&& group) {
+    if (count < hybrid_probe_min) return true;
+    HybridProbe probe(isa);
+    const std::size_t stride = count / hybrid_probe_groups / packet_width * packet_width;
+    for (std::size_t j = 0; j < hybrid_probe_groups; ++j) group(j * stride, probe);
+    return probe.worth(min_shared);
+}
 
 // Any hit for each ray of a packet into occluded[0..8). Requires packets_supported().
 inline void occluded_packet(const WideNode<8>* nodes, const TriangleBlock* blocks, const RayPacket& p, bool* occluded) {
