@@ -860,15 +860,15 @@ struct HybridProbe {
 // groups depend on the count alone, so no result depends on the threads.
 //
 // The parts, from the protocol's diffuse rays on nine shared meshes (2026-12-25, docs/BENCHMARKS.md, "The
-// batch's probe"): closest hit gained from the walk only on Crytek Sponza (probe 0.96 shared: +5%), was level on
-// the conference room (0.90) and lost 3-12% on the rest (Sibenik 0.86, Dabrovic Sponza 0.82, the scans
-// 0.63-0.79), where each chunk's own sample (its first hybrid_sample groups, walked at about twice their cost
-// alone) kept the walk on or cost 4-8% of the batch finding it should not; any hit gained on meshes with 0.80-0.96
-// shared (the bunny, the turbine blade, Crytek Sponza, Sibenik) and lost 2-3% below 0.72, so it keeps the chunks'
-// part.
+// batch's probe"): closest hit gained from the walk on Crytek Sponza (probe 0.96 shared: +5% on one thread) and
+// on the conference room (0.90: level on one thread, +4-18% on two), and lost 3-12% on the rest (Sibenik 0.86,
+// Dabrovic Sponza 0.82, the scans 0.63-0.79), where each chunk's own sample (its first hybrid_sample groups,
+// walked at about twice their cost alone) kept the walk on or cost 4-8% of the batch finding it should not; any
+// hit gained on meshes with 0.80-0.96 shared (the bunny, the turbine blade, Crytek Sponza, Sibenik) and lost 2-3%
+// below 0.72, so it keeps the chunks' part.
 inline constexpr std::size_t hybrid_probe_groups = 16;
 inline constexpr std::size_t hybrid_probe_min = 4096;
-inline constexpr double hybrid_probe_min_shared_closest = 0.93;
+inline constexpr double hybrid_probe_min_shared_closest = 0.88;
 inline constexpr double hybrid_probe_min_shared_any = hybrid_min_shared;
 template <class Group>
 [[nodiscard]] bool hybrid_worth_trying(std::size_t count, Isa isa, double min_shared, Group&& group) {
