@@ -194,11 +194,7 @@ void each_ray(std::size_t count, RayAt& ray_at, Trace&& trace, Packet&& packet, 
         });
     } else {
         // The batch's probe first (packet.hpp: whether the chunks try the hybrid walk at all).
-        const double min_shared = std::is_same_v<Result, bool> ? hybrid_probe_min_shared_any : hybrid_probe_min_shared_closest;
-        const bool walk = !packets || hybrid_worth_trying(count, Isa::best, min_shared, [&](std::size_t i, HybridProbe& probe) {
-            Result scratch[packet_width];
-            (void)packet(i, scratch, probe);
-        });
+        const bool walk = !packets || hybrid_worth_trying<Result>(count, Isa::best, packet);
         parallel_for(pool, 0, count, options.chunk_for(count, packets), [&](std::size_t b, std::size_t e) {
             HybridChoice hybrid(Isa::best, walk);  // per chunk, so that the choice does not depend on the thread count
             for_each_group(b, e, packets, [&](std::size_t i) {

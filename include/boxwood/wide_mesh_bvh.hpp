@@ -329,7 +329,7 @@ void intersect_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> r
     };
     // Rays [i, i + 8) as one packet or one hybrid walk into out[0..8) (`hybrid`: the chunk's HybridChoice, or the
     // batch's HybridProbe), or false.
-    [[maybe_unused]] auto together = [&](std::size_t i, auto& hybrid, Hit<float>* out) {
+    [[maybe_unused]] auto together = [&](std::size_t i, Hit<float>* out, auto& hybrid) {
         if constexpr (std::is_same_v<Node, WideNode<8>>) {
             if (RayPacket p; make_packet(&rays[i], spread, p)) {
                 intersect_packet(bvh.nodes.data(), bvh.blocks.data(), p, out);
@@ -339,18 +339,11 @@ void intersect_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> r
         }
         return false;
     };
-    bool walk = true;
-    if constexpr (std::is_same_v<Node, WideNode<8>>) {
-        if (spread >= 0.0f)
-            walk = hybrid_worth_trying(rays.size(), isa, hybrid_probe_min_shared_closest, [&](std::size_t i, HybridProbe& probe) {
-                Hit<float> scratch[packet_width];
-                (void)together(i, probe, scratch);
-            });
-    }
+    const bool walk = spread < 0.0f || hybrid_worth_trying<Hit<float>>(rays.size(), isa, together);  // packet.hpp
     parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size(), spread >= 0.0f), [&](std::size_t b, std::size_t e) {
         [[maybe_unused]] HybridChoice hybrid(isa, walk);  // per chunk (packet.hpp)
         for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
-            if (together(i, hybrid, &hits[i])) return true;
+            if (together(i, &hits[i], hybrid)) return true;
             for (std::size_t k = i; k < i + packet_width; ++k) single(k);
             return false;
         }, single);
@@ -379,7 +372,7 @@ void occluded_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> ra
     };
     // As intersect_batch's: one packet or one hybrid walk (incoherent rays still walk together where the walk
     // takes them, packet.hpp), or false.
-    [[maybe_unused]] auto together = [&](std::size_t i, auto& hybrid, bool* out) {
+    [[maybe_unused]] auto together = [&](std::size_t i, bool* out, auto& hybrid) {
         if constexpr (std::is_same_v<Node, WideNode<8>>) {
             if (RayPacket p; make_packet(&rays[i], spread, p)) {
                 occluded_packet(bvh.nodes.data(), bvh.blocks.data(), p, out);
@@ -389,18 +382,11 @@ void occluded_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> ra
         }
         return false;
     };
-    bool walk = true;
-    if constexpr (std::is_same_v<Node, WideNode<8>>) {
-        if (spread >= 0.0f)
-            walk = hybrid_worth_trying(rays.size(), isa, hybrid_probe_min_shared_any, [&](std::size_t i, HybridProbe& probe) {
-                bool scratch[packet_width];
-                (void)together(i, probe, scratch);
-            });
-    }
+    const bool walk = spread < 0.0f || hybrid_worth_trying<bool>(rays.size(), isa, together);  // packet.hpp
     parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size(), spread >= 0.0f), [&](std::size_t b, std::size_t e) {
         [[maybe_unused]] HybridChoice hybrid(isa, walk);  // per chunk (packet.hpp)
         for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
-            if (together(i, hybrid, &result[i])) return true;
+            if (together(i, &result[i], hybrid)) return true;
             for (std::size_t k = i; k < i + packet_width; ++k) single(k);
             return false;
         }, single);

@@ -637,12 +637,19 @@ std::size_t for_shared_meshes(F&& f) {
 // walk or without is BatchesTakeTheHybridWalkAndAgree's (its 4,096 rays are probed) and the shared meshes' tests.
 TEST_F(PacketTest, TheBatchProbeWalksGroupsSpreadOverTheBatch) {
     std::size_t calls = 0;
-    EXPECT_TRUE(hybrid_worth_trying(hybrid_probe_min - 1, Isa::best, 1.0, [&](std::size_t, HybridProbe&) { ++calls; }));
+    EXPECT_TRUE(hybrid_worth_trying<Hit<float>>(hybrid_probe_min - 1, Isa::best, [&](std::size_t, Hit<float>*, HybridProbe&) {
+        return bool(++calls);
+    }));
     EXPECT_EQ(calls, 0u);
+    EXPECT_EQ(hybrid_probe_min_shared<bool>, hybrid_probe_min_shared_any);
+    EXPECT_EQ(hybrid_probe_min_shared<Hit<float>>, hybrid_probe_min_shared_closest);
     for (std::size_t count : {hybrid_probe_min, std::size_t(10001), std::size_t(1) << 20}) {
         std::vector<std::size_t> at;
-        // No group walks (nothing recorded): worth trying, whatever the part.
-        EXPECT_TRUE(hybrid_worth_trying(count, Isa::best, 1.0, [&](std::size_t i, HybridProbe&) { at.push_back(i); }));
+        // No group walks (nothing recorded): worth trying.
+        EXPECT_TRUE(hybrid_worth_trying<bool>(count, Isa::best, [&](std::size_t i, bool*, HybridProbe&) {
+            at.push_back(i);
+            return false;
+        }));
         ASSERT_EQ(at.size(), hybrid_probe_groups) << count;
         for (std::size_t j = 0; j < at.size(); ++j) {
             EXPECT_EQ(at[j] % packet_width, 0u) << count;

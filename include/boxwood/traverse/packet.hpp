@@ -25,6 +25,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <limits>
+#include <type_traits>
 
 #include "boxwood/build/config.hpp"
 #include "boxwood/math/ray.hpp"
@@ -615,16 +616,8 @@ BOXWOOD_TARGET_AVX512 bool hybrid_leaf_avx512(const BlockRay& br, const Triangle
         tmax = hit.t;
         found = true;
     }
-    if (b < end) {
-        __m128 t4, u4, v4;
-        const unsigned m = intersect_block_avx2(br, blocks[b], tmin, tmax, t4, u4, v4);
-        if (m) {
-            if constexpr (AnyHit) return true;
-            hit = nearest_block_hit(m, t4, u4, v4, blocks[b]);
-            tmax = hit.t;
-            found = true;
-        }
-    }
+    // An odd block last, alone.
+    if (b < end && hybrid_leaf_avx2<AnyHit>(br, blocks, b, end, tmin, tmax, hit)) return true;
     return found;
 }
 template <bool AnyHit>
@@ -870,13 +863,21 @@ inline constexpr std::size_t hybrid_probe_groups = 16;
 inline constexpr std::size_t hybrid_probe_min = 4096;
 inline constexpr double hybrid_probe_min_shared_closest = 0.88;
 inline constexpr double hybrid_probe_min_shared_any = hybrid_min_shared;
-template <class Group>
-[[nodiscard]] bool hybrid_worth_trying(std::size_t count, Isa isa, double min_shared, Group&& group) {
+// The part for a batch whose results are Result: bool for any hit, Hit<float> for closest hit.
+template <class Result>
+inline constexpr double hybrid_probe_min_shared =
+    std::is_same_v<Result, bool> ? hybrid_probe_min_shared_any : hybrid_probe_min_shared_closest;
+// group(i, scratch, probe): rays [i, i + 8) as the batch's group step traces them, into Result scratch[8].
+template <class Result, class Group>
+[[nodiscard]] bool hybrid_worth_trying(std::size_t count, Isa isa, Group&& group) {
     if (count < hybrid_probe_min) return true;
     HybridProbe probe(isa);
     const std::size_t stride = count / hybrid_probe_groups / packet_width * packet_width;
-    for (std::size_t j = 0; j < hybrid_probe_groups; ++j) group(j * stride, probe);
-    return probe.worth(min_shared);
+    for (std::size_t j = 0; j < hybrid_probe_groups; ++j) {
+        Result scratch[packet_width];
+        (void)group(j * stride, scratch, probe);
+    }
+    return probe.worth(hybrid_probe_min_shared<Result>);
 }
 
 // Any hit for each ray of a packet into occluded[0..8). Requires packets_supported().
