@@ -847,8 +847,8 @@ struct HybridProbe {
 };
 
 // Batches of at least hybrid_probe_min rays first walk hybrid_probe_groups groups spread evenly over the batch
-// (group(i, probe) traces rays [i, i + 8) as the batch's group step would, into scratch: the chunks trace them
-// again), and where those walks share less than a part of their node visits no chunk tries the walk. Where the
+// (group(i, scratch, probe) traces rays [i, i + 8) as the batch's group step would, into scratch: the chunks
+// trace them again), and where those walks share less than a part of their node visits no chunk tries the walk. Where the
 // probe finds it worth trying, each chunk still samples its own rays as before (HybridChoice). The probe's
 // groups depend on the count alone, so no result depends on the threads.
 //
