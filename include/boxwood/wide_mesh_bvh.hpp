@@ -307,47 +307,66 @@ template <class Node>
     return !bvh.empty() && wide_kernel<Node, true>(isa)(bvh.nodes.data(), bvh.blocks.data(), ray, unused, counters);
 }
 
+namespace detail {
+// intersect_batch (AnyHit false: out[i] the closest hit) and occluded_batch (true: out[i] whether anything is
+// hit), one loop: rays in sorted order where options.order calls for it; else chunks over the pool, each taking
+// eight rays at a time as one packet or one hybrid walk where they make one (WideNode<8>, packet.hpp: the batch's
+// probe first, then the chunk's own HybridChoice), the rest alone. `what` names the caller in its error.
+template <bool AnyHit, class Node, class Result>
+void trace_wide_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> rays, std::span<Result> out,
+                      ThreadPool* pool, const BatchOptions& options, std::span<TraversalCounters> counters, Isa isa,
+                      const char* what) {
+    if (out.size() != rays.size() || (!counters.empty() && counters.size() != rays.size()))
+        throw std::invalid_argument(std::string(what) + ": output spans must match the ray count");
+    if (!bvh.empty() && batch_in_ray_order<float>(rays, out, counters, bvh.nodes[0].union_box(), bvh.bytes(), pool, options,
+                                                  [&](auto r, auto o_, auto c, const BatchOptions& o) {
+                                                      trace_wide_batch<AnyHit>(bvh, r, o_, pool, o, c, isa, what);
+                                                  }))
+        return;
+    const WideKernel<Node> kernel = wide_kernel<Node, AnyHit>(isa);
+    const float spread = batch_packet_spread(bvh, options, counters, isa);
+    auto single = [&](std::size_t i) {
+        TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
+        if (c) *c = {};
+        Hit<float> hit;
+        const bool any = !bvh.empty() && kernel(bvh.nodes.data(), bvh.blocks.data(), rays[i], hit, c);
+        if constexpr (AnyHit) out[i] = any;
+        else out[i] = hit;
+    };
+    // Rays [i, i + 8) as one packet or one hybrid walk into o[0..8) (`hybrid`: the chunk's HybridChoice, or the
+    // batch's HybridProbe), or false.
+    [[maybe_unused]] auto together = [&](std::size_t i, Result* o, auto& hybrid) {
+        if constexpr (std::is_same_v<Node, WideNode<8>>) {
+            const WideNode<8>* nodes = bvh.nodes.data();
+            const TriangleBlock* blocks = bvh.blocks.data();
+            if (RayPacket p; make_packet(&rays[i], spread, p)) {
+                if constexpr (AnyHit) occluded_packet(nodes, blocks, p, o);
+                else intersect_packet(nodes, blocks, p, o);
+                return true;
+            }
+            if constexpr (AnyHit) return hybrid.occluded(nodes, blocks, &rays[i], hybrid_origin_spread * spread, o);
+            else return hybrid.intersect(nodes, blocks, &rays[i], hybrid_origin_spread * spread, o);
+        }
+        return false;
+    };
+    const bool walk = spread < 0.0f || hybrid_worth_trying<Result>(rays.size(), isa, together);
+    parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size(), spread >= 0.0f), [&](std::size_t b, std::size_t e) {
+        [[maybe_unused]] HybridChoice hybrid(isa, walk);  // per chunk (packet.hpp)
+        for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
+            if (together(i, &out[i], hybrid)) return true;
+            for (std::size_t k = i; k < i + packet_width; ++k) single(k);
+            return false;
+        }, single);
+    }, options.threads);
+}
+}  // namespace detail
+
 // hits[i] = intersect(rays[i]), spread as traverse/batch.hpp's intersect_batch.
 template <class Node>
 void intersect_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> rays, std::span<Hit<float>> hits,
                      ThreadPool* pool, const BatchOptions& options = {}, std::span<TraversalCounters> counters = {},
                      Isa isa = Isa::best) {
-    if (hits.size() != rays.size() || (!counters.empty() && counters.size() != rays.size()))
-        throw std::invalid_argument("intersect_batch: output spans must match the ray count");
-    if (!bvh.empty() && detail::batch_in_ray_order<float>(rays, hits, counters, bvh.nodes[0].union_box(), bvh.bytes(), pool, options,
-                                                         [&](auto r, auto h, auto c, const BatchOptions& o) {
-                                                             intersect_batch(bvh, r, h, pool, o, c, isa);
-                                                         }))
-        return;
-    const WideKernel<Node> kernel = wide_kernel<Node, false>(isa);
-    const float spread = detail::batch_packet_spread(bvh, options, counters, isa);
-    auto single = [&](std::size_t i) {
-        TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
-        if (c) *c = {};
-        hits[i] = {};
-        if (!bvh.empty()) kernel(bvh.nodes.data(), bvh.blocks.data(), rays[i], hits[i], c);
-    };
-    // Rays [i, i + 8) as one packet or one hybrid walk into out[0..8) (`hybrid`: the chunk's HybridChoice, or the
-    // batch's HybridProbe), or false.
-    [[maybe_unused]] auto together = [&](std::size_t i, Hit<float>* out, auto& hybrid) {
-        if constexpr (std::is_same_v<Node, WideNode<8>>) {
-            if (RayPacket p; make_packet(&rays[i], spread, p)) {
-                intersect_packet(bvh.nodes.data(), bvh.blocks.data(), p, out);
-                return true;
-            }
-            return hybrid.intersect(bvh.nodes.data(), bvh.blocks.data(), &rays[i], hybrid_origin_spread * spread, out);
-        }
-        return false;
-    };
-    const bool walk = spread < 0.0f || hybrid_worth_trying<Hit<float>>(rays.size(), isa, together);  // packet.hpp
-    parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size(), spread >= 0.0f), [&](std::size_t b, std::size_t e) {
-        [[maybe_unused]] HybridChoice hybrid(isa, walk);  // per chunk (packet.hpp)
-        for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
-            if (together(i, &hits[i], hybrid)) return true;
-            for (std::size_t k = i; k < i + packet_width; ++k) single(k);
-            return false;
-        }, single);
-    }, options.threads);
+    detail::trace_wide_batch<false>(bvh, rays, hits, pool, options, counters, isa, "intersect_batch");
 }
 
 // result[i] = occluded(rays[i]), spread as traverse/batch.hpp's occluded_batch.
@@ -355,42 +374,7 @@ template <class Node>
 void occluded_batch(const WideMeshBvh<Node>& bvh, std::span<const Ray<float>> rays, std::span<bool> result,
                     ThreadPool* pool, const BatchOptions& options = {}, std::span<TraversalCounters> counters = {},
                     Isa isa = Isa::best) {
-    if (result.size() != rays.size() || (!counters.empty() && counters.size() != rays.size()))
-        throw std::invalid_argument("occluded_batch: output spans must match the ray count");
-    if (!bvh.empty() && detail::batch_in_ray_order<float>(rays, result, counters, bvh.nodes[0].union_box(), bvh.bytes(), pool, options,
-                                                         [&](auto r, auto o_, auto c, const BatchOptions& o) {
-                                                             occluded_batch(bvh, r, o_, pool, o, c, isa);
-                                                         }))
-        return;
-    const WideKernel<Node> kernel = wide_kernel<Node, true>(isa);
-    const float spread = detail::batch_packet_spread(bvh, options, counters, isa);
-    auto single = [&](std::size_t i) {
-        TraversalCounters* c = counters.empty() ? nullptr : &counters[i];
-        if (c) *c = {};
-        Hit<float> unused;
-        result[i] = !bvh.empty() && kernel(bvh.nodes.data(), bvh.blocks.data(), rays[i], unused, c);
-    };
-    // As intersect_batch's: one packet or one hybrid walk (incoherent rays still walk together where the walk
-    // takes them, packet.hpp), or false.
-    [[maybe_unused]] auto together = [&](std::size_t i, bool* out, auto& hybrid) {
-        if constexpr (std::is_same_v<Node, WideNode<8>>) {
-            if (RayPacket p; make_packet(&rays[i], spread, p)) {
-                occluded_packet(bvh.nodes.data(), bvh.blocks.data(), p, out);
-                return true;
-            }
-            return hybrid.occluded(bvh.nodes.data(), bvh.blocks.data(), &rays[i], hybrid_origin_spread * spread, out);
-        }
-        return false;
-    };
-    const bool walk = spread < 0.0f || hybrid_worth_trying<bool>(rays.size(), isa, together);  // packet.hpp
-    parallel_for(pool, 0, rays.size(), options.chunk_for(rays.size(), spread >= 0.0f), [&](std::size_t b, std::size_t e) {
-        [[maybe_unused]] HybridChoice hybrid(isa, walk);  // per chunk (packet.hpp)
-        for_each_group(b, e, spread >= 0.0f, [&](std::size_t i) {
-            if (together(i, &result[i], hybrid)) return true;
-            for (std::size_t k = i; k < i + packet_width; ++k) single(k);
-            return false;
-        }, single);
-    }, options.threads);
+    detail::trace_wide_batch<true>(bvh, rays, result, pool, options, counters, isa, "occluded_batch");
 }
 
 }  // namespace boxwood

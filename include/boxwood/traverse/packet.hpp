@@ -51,6 +51,8 @@ inline constexpr float packet_max_spread = 0.03f;
 struct HybridStats {
     std::size_t nodes = 0, rays = 0;
     std::size_t alone = 0;  // the nodes (and leaves) the rays handed over visited alone
+    // Whether at least `part` of all node visits were shared ones (rays against rays + alone).
+    [[nodiscard]] bool shared_at_least(double part) const { return double(rays) >= part * double(rays + alone); }
 };
 
 // Eight rays as the packet kernels read them: per-ray slab and watertight data in lanes (lane k = ray k), and
@@ -801,9 +803,8 @@ struct HybridChoice {
     bool on = true;
     Isa isa = Isa::best;  // the single-ray kernels' (a batch's forced ISA), for the rays a walk hands over
     HybridChoice() = default;
-    // allowed false (the batch's probe said no, hybrid_worth_trying): the chunk never walks, nor samples.
-    explicit HybridChoice(Isa kernels, bool allowed = true)
-        : tried(allowed ? 0 : hybrid_sample), on(allowed), isa(kernels) {}
+    // allowed false (the batch's probe said no, hybrid_worth_trying): the chunk never walks, so never samples.
+    explicit HybridChoice(Isa kernels, bool allowed = true) : on(allowed), isa(kernels) {}
     // intersect_hybrid / occluded_hybrid while the choice is on, learning from the sample; false when the rays
     // go alone.
     // The origins may lie max_origin_spread apart (the batches allow hybrid_origin_spread times a packet's).
@@ -819,8 +820,7 @@ struct HybridChoice {
 private:
     [[nodiscard]] bool sampling() const { return tried < hybrid_sample; }
     bool learn(bool walked) {
-        if (walked && sampling() && ++tried == hybrid_sample)
-            on = double(stats.rays) >= hybrid_min_shared * double(stats.rays + stats.alone);
+        if (walked && sampling() && ++tried == hybrid_sample) on = stats.shared_at_least(hybrid_min_shared);
         return walked;
     }
 };
@@ -839,10 +839,9 @@ struct HybridProbe {
                   bool* result) {
         return occluded_hybrid(nodes, blocks, rays, result, max_origin_spread, &stats, isa);
     }
-    // HybridChoice's rule over every walk seen, at least min_shared of the node visits shared; true when none
-    // was walked (every group a packet, or declined).
+    // HybridChoice's rule over every walk seen; true when none was walked (every group a packet, or declined).
     [[nodiscard]] bool worth(double min_shared) const {
-        return stats.rays + stats.alone == 0 || double(stats.rays) >= min_shared * double(stats.rays + stats.alone);
+        return stats.rays + stats.alone == 0 || stats.shared_at_least(min_shared);
     }
 };
 
