@@ -52,7 +52,7 @@ def main() -> None:
         assert len(boxwood.collide(bvh, bvh, transform=T)) == 0 and not theirs().is_collision
         for _ in range(3):
             ours = min(timeit.repeat(lambda: boxwood.collide(bvh, bvh, transform=T, threads=1), number=n, repeat=5)) / n
-            core = min(timeit.repeat(lambda: boxwood._core.collide(impl, impl, T, False, False, None, 1), number=n,
+            core = min(timeit.repeat(lambda: boxwood._core.collide(bvh, bvh, T, False, 1), number=n,
                                      repeat=5)) / n
             other = min(timeit.repeat(theirs, number=n, repeat=5)) / n
             print(f"{args.mesh}, {shift:g} diagonals apart: boxwood {ours * 1e6:.2f} us (core {core * 1e6:.2f} us), "

@@ -154,19 +154,32 @@ def intersect_all(bvh: MeshBvhF64, origins: numpy.ndarray, directions: numpy.nda
     """
 
 @overload
-def collide(a: MeshBvhF32, b: MeshBvhF32, transform: object | None, first_only: bool, self: bool, faces: numpy.ndarray | None, threads: object | None) -> object: ...
-
-@overload
-def collide(a: MeshBvhF64, b: MeshBvhF64, transform: object | None, first_only: bool, self: bool, faces: numpy.ndarray | None, threads: object | None) -> object:
-    """(K, 2) ids of intersecting triangle pairs"""
-
-@overload
 def distance(a: MeshBvhF32, b: MeshBvhF32, transform: object | None, threads: object | None) -> dict: ...
 
 @overload
 def distance(a: MeshBvhF64, b: MeshBvhF64, transform: object | None, threads: object | None) -> dict:
     """
     Minimum distance between two meshes, the closest points (in a's frame) and their triangles
+    """
+
+def collide(a: object, b: object, transform: object | None = None, first_only: bool = False, threads: int | None = None) -> numpy.ndarray:
+    """
+    The pairs of intersecting triangles of two meshes (touching counts), as a (K, 2) int32 array of
+    (triangle of a, triangle of b), sorted.
+
+    Args:
+        a, b: BVHs of the same dtype.
+        transform: None, or a (3, 4) [M | t] or (4, 4) affine matrix placing b in a's frame (p_a = M p_b + t;
+            any invertible M). Under it b's node boxes are tested as oriented boxes (Gottschalk et al. 1996).
+        first_only: stop at the first pair found (at most one row; which one may vary with the threads).
+        threads: 1 for the calling thread only; otherwise boxwood's pool.
+
+    ``collide(a, a)`` (the same object, no transform) is self-collision: pairs (i, j), i < j, of a's
+    triangles that intersect, skipping triangles that share a vertex index in a's faces.
+
+    Raises:
+        TypeError: a or b is not a boxwood.BVH.
+        ValueError: a singular or non-finite transform, or BVHs of different dtypes.
     """
 
 class SceneF32:

@@ -203,6 +203,8 @@ PyObject* dtype_object(nb::dlpack::dtype as);
 
 // A new C-contiguous NumPy array of `as` holding `bytes` bytes copied from `data`.
 nb::object small_numpy(const void* data, std::size_t bytes, std::size_t rows, std::size_t cols, nb::dlpack::dtype as);
+// A new empty (0, 2) int32 array: collide's answer for meshes apart (its shape made once).
+nb::object empty_pairs();
 }  // namespace detail_numpy
 
 // Results of at most this many bytes are copied into an array NumPy allocates (numpy.empty and a copy: about a
@@ -248,6 +250,11 @@ void register_mesh_bvh_f64(nb::module_& m);  // class MeshBvhF64 (mesh_bvh_f64.c
 void register_serialize(nb::module_& m);     // file_info (serialize.cpp)
 void register_queries_f32(nb::module_& m);   // point, region, pair and ray-all queries (queries_f32.cpp)
 void register_queries_f64(nb::module_& m);   // the same over MeshBvhF64 (queries_f64.cpp)
+// collide over two MeshBvhF32 (queries_f32.cpp) or two MeshBvhF64 (queries_f64.cpp): detail_py::collide_if.
+bool collide_f32(nb::handle a, nb::handle b, nb::handle ia, nb::handle ib, nb::handle transform, nb::handle convert,
+                 bool first_only, bool self, nb::handle faces, nb::handle threads, nb::object& out);
+bool collide_f64(nb::handle a, nb::handle b, nb::handle ia, nb::handle ib, nb::handle transform, nb::handle convert,
+                 bool first_only, bool self, nb::handle faces, nb::handle threads, nb::object& out);
 void register_scene(nb::module_& m);         // SceneF32, SceneF64 (scene.cpp)
 void register_dynamic_tree(nb::module_& m);  // DynamicTree (dynamic_tree.cpp)
 

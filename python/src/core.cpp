@@ -114,7 +114,81 @@ nb::object small_numpy(const void* data, std::size_t bytes, std::size_t rows, st
     }
     return array;
 }
+
+nb::object empty_pairs() {
+    static PyObject* const shape = nb::make_tuple(0, 2).release().ptr();
+    PyObject* args[2] = {shape, dtype_object(nb::dtype<std::int32_t>())};
+    nb::object array = nb::steal(PyObject_Vectorcall(empty_function(), args, 2, nullptr));
+    if (!array.is_valid()) throw nb::python_error();
+    return array;
+}
 }  // namespace detail_numpy
+
+namespace {
+// What boxwood.collide needs of the Python layer, looked up once and kept for the life of the process (never
+// released, as in detail_numpy): the BVH class, its conversions of a transform and of a thread count (for the
+// inputs the core does not read itself: lists, other dtypes, NumPy integers), and the attribute names.
+struct CollideNames {
+    PyObject* bvh_class;
+    PyObject* transform_arg;
+    PyObject* threads_arg;
+    PyObject* impl;
+    PyObject* faces;
+};
+const CollideNames& collide_names() {
+    static const CollideNames names = [] {
+        const nb::module_ bvh = nb::module_::import_("boxwood.bvh");
+        return CollideNames{nb::object(bvh.attr("BVH")).release().ptr(), nb::object(bvh.attr("_transform_arg")).release().ptr(),
+                            nb::object(bvh.attr("_threads")).release().ptr(), PyUnicode_InternFromString("_impl"),
+                            PyUnicode_InternFromString("_faces")};
+    }();
+    return names;
+}
+
+// boxwood.collide itself, with the checks a Python wrapper made: between meshes apart the whole call is
+// overhead (a kernel of tens of nanoseconds), and the wrapper was a third of it.
+nb::object collide(nb::handle a, nb::handle b, nb::handle transform, nb::handle first_only, nb::handle threads) {
+    const CollideNames& names = collide_names();
+    const int a_is = PyObject_IsInstance(a.ptr(), names.bvh_class), b_is = PyObject_IsInstance(b.ptr(), names.bvh_class);
+    if (a_is < 0 || b_is < 0) throw nb::python_error();
+    if (!a_is || !b_is) throw nb::type_error("a and b must be boxwood.BVH objects");
+    const nb::object ia = nb::steal(PyObject_GetAttr(a.ptr(), names.impl));
+    const nb::object ib = nb::steal(PyObject_GetAttr(b.ptr(), names.impl));
+    if (!ia.is_valid() || !ib.is_valid()) throw nb::python_error();
+    const int first = PyObject_IsTrue(first_only.ptr());
+    if (first < 0) throw nb::python_error();
+    const bool self = a.is(b) && transform.is_none();
+    nb::object faces = nb::none();
+    if (self) {
+        faces = nb::steal(PyObject_GetAttr(a.ptr(), names.faces));
+        if (!faces.is_valid()) throw nb::python_error();
+    }
+    nb::object count = nb::borrow(threads);
+    if (!threads.is_none() && !PyLong_CheckExact(threads.ptr())) count = nb::handle(names.threads_arg)(threads);
+    nb::object out;
+    if (collide_f32(a, b, ia, ib, transform, names.transform_arg, first != 0, self, faces, count, out) ||
+        collide_f64(a, b, ia, ib, transform, names.transform_arg, first != 0, self, faces, count, out))
+        return out;
+    throw nb::type_error("a and b must be boxwood.BVH objects");
+}
+
+constexpr const char* collide_doc = R"(The pairs of intersecting triangles of two meshes (touching counts), as a (K, 2) int32 array of
+(triangle of a, triangle of b), sorted.
+
+Args:
+    a, b: BVHs of the same dtype.
+    transform: None, or a (3, 4) [M | t] or (4, 4) affine matrix placing b in a's frame (p_a = M p_b + t;
+        any invertible M). Under it b's node boxes are tested as oriented boxes (Gottschalk et al. 1996).
+    first_only: stop at the first pair found (at most one row; which one may vary with the threads).
+    threads: 1 for the calling thread only; otherwise boxwood's pool.
+
+``collide(a, a)`` (the same object, no transform) is self-collision: pairs (i, j), i < j, of a's
+triangles that intersect, skipping triangles that share a vertex index in a's faces.
+
+Raises:
+    TypeError: a or b is not a boxwood.BVH.
+    ValueError: a singular or non-finite transform, or BVHs of different dtypes.)";
+}  // namespace
 
 namespace {
 template <class Names>
@@ -258,6 +332,12 @@ NB_MODULE(_core, m) {
     bp::register_serialize(m);
     bp::register_queries_f32(m);
     bp::register_queries_f64(m);
+    using namespace nb::literals;
+    m.def("collide", &bp::collide, "a"_a, "b"_a, "transform"_a.none() = nb::none(), "first_only"_a = false,
+          "threads"_a.none() = nb::none(),
+          nb::sig("def collide(a: object, b: object, transform: object | None = None, first_only: bool = False, "
+                  "threads: int | None = None) -> numpy.ndarray"),
+          bp::collide_doc);
     bp::register_scene(m);
     bp::register_dynamic_tree(m);
 }

@@ -63,13 +63,17 @@ std::vector<Vec3<T>> gather_points(const AnyArray& points, const char* name, con
 // The transform argument of collide and distance: None (the identity), the 12 row-major values [M | t] that
 // boxwood.bvh._placement makes of any (3, 4) or (4, 4) input, or a float64 (3, 4) / (4, 4) array as the caller
 // gave it, read and checked here (_placement's conversion was most of a call on meshes that are apart).
-inline std::optional<std::array<double, 12>> read_placement(nb::handle h) {
+// `convert`, where given, is the Python layer's conversion of any other input (boxwood.bvh._transform_arg: lists,
+// other dtypes) to one of these forms, with its messages.
+inline std::optional<std::array<double, 12>> read_placement(nb::handle h, nb::handle convert = nb::handle()) {
     if (h.is_none()) return std::nullopt;
     // Through BufferArray's buffer read, not nb::ndarray: its import goes through __dlpack__, a capsule and a few
     // attribute lookups, a fifth of a call that finds nothing. Anything else (tuples, other dtypes) is cast.
     BufferArray a;
-    if (!PyObject_CheckBuffer(h.ptr()) || !a.acquire(h, false, 0, nullptr) || a.ndim() != 2 || a.dtype() != nb::dtype<double>())
+    if (!PyObject_CheckBuffer(h.ptr()) || !a.acquire(h, false, 0, nullptr) || a.ndim() != 2 || a.dtype() != nb::dtype<double>()) {
+        if (convert.is_valid()) return read_placement(convert(h));
         return nb::cast<std::array<double, 12>>(h);
+    }
     const std::size_t rows = a.shape(0), cols = a.shape(1);
     if (!((rows == 3 || rows == 4) && cols == 4))
         throw nb::value_error(("transform must have shape (3, 4) or (4, 4), got (" + std::to_string(rows) + ", " +
@@ -324,25 +328,28 @@ nb::tuple intersect_all(const PyMeshBvh<T>& bvh, const AnyArray& origins, const 
                           to_numpy(std::move(r.total), n));
 }
 
-// Pairs (K, 2) of intersecting triangles of a and b (b placed in a's frame); with self_faces (a is b),
-// a's own non-adjacent intersecting pairs instead.
+// Pairs (K, 2) of intersecting triangles of a and b (b placed in a's frame); with self (a is b), a's own
+// intersecting pairs instead, skipping triangles that share a vertex index in `faces` (None: none skipped).
+// `convert` as in read_placement.
 template <class T>
-nb::object collide(const PyMeshBvh<T>& a, const PyMeshBvh<T>& b, nb::handle transform,
-                   bool first_only, bool self, std::optional<AnyArray> faces, nb::handle threads) {
+nb::object collide(const PyMeshBvh<T>& a, const PyMeshBvh<T>& b, nb::handle transform, nb::handle convert,
+                   bool first_only, bool self, nb::handle faces, nb::handle threads) {
     resolve_threads(threads);  // checked before the early answer below, as in every call
     CollideConfig config;
     config.stop = first_only ? CollideStop::first_contact : CollideStop::all_pairs;
-    const Transform<T> b_to_a = placement<T>(read_placement(transform));
+    const Transform<T> b_to_a = placement<T>(read_placement(transform, convert));
     const auto sa = a.snapshot(), sb = &a == &b ? sa : b.snapshot();
     // Meshes whose roots are apart are answered here, without the pool, the GIL's release or any buffer: in a
     // loop over placements that is most calls, and this set-up was most of their time.
-    if (!self && !may_collide<T>(sa->mesh, sb->mesh, b_to_a, config)) return ids_to_numpy({}, 0, 2);
+    if (!self && !may_collide<T>(sa->mesh, sb->mesh, b_to_a, config)) return detail_numpy::empty_pairs();
     const Lease lease(threads);
     std::vector<std::array<std::int64_t, 3>> f;
-    if (self && faces) {
+    if (self && !faces.is_none()) {
         refuse_duplicates(*sa, "self-collision with faces");
-        const auto v = view_n3<std::int64_t>(*faces, "faces", false);
-        f.resize(faces->shape(0));
+        BufferArray faces_array;
+        if (!faces_array.acquire(faces, false, 0, nullptr)) throw nb::type_error("faces must be an array");
+        const auto v = view_n3<std::int64_t>(faces_array, "faces", false);
+        f.resize(faces_array.shape(0));
         if (f.size() != sa->face_count) throw nb::value_error("faces does not match the tree's triangle count");
         for (std::size_t i = 0; i < f.size(); ++i) f[i] = {v(i, 0), v(i, 1), v(i, 2)};
     }
@@ -384,6 +391,23 @@ nb::dict distance(const PyMeshBvh<T>& a, const PyMeshBvh<T>& b, nb::handle trans
     return d;
 }
 
+// collide (core.cpp's boxwood.collide) over the trees `ia` and `ib` when both are PyMeshBvh<T>: false, and
+// nothing done, when neither is; a ValueError when only one is (their dtypes differ; `a` and `b` name them).
+template <class T>
+bool collide_if(nb::handle a, nb::handle b, nb::handle ia, nb::handle ib, nb::handle transform, nb::handle convert,
+                bool first_only, bool self, nb::handle faces, nb::handle threads, nb::object& out) {
+    const bool is_a = nb::isinstance<PyMeshBvh<T>>(ia), is_b = nb::isinstance<PyMeshBvh<T>>(ib);
+    if (!is_a && !is_b) return false;
+    if (!(is_a && is_b)) {
+        // str(x.dtype) of each: nb::str of an attribute would wrap the dtype object itself, not its str().
+        const nb::object da = a.attr("dtype"), db = b.attr("dtype");
+        throw nb::value_error((std::string("a and b must have the same dtype, got ") + nb::str(nb::handle(da)).c_str() +
+                               " and " + nb::str(nb::handle(db)).c_str()).c_str());
+    }
+    out = collide<T>(*nb::inst_ptr<PyMeshBvh<T>>(ia), *nb::inst_ptr<PyMeshBvh<T>>(ib), transform, convert, first_only, self, faces, threads);
+    return true;
+}
+
 }  // namespace detail_py
 
 template <class T>
@@ -404,8 +428,6 @@ void register_queries(nb::module_& m) {
           "Sorted ids of the triangles inside or crossing a frustum");
     m.def("intersect_all", &intersect_all<T>, "bvh"_a, "origins"_a, "directions"_a, "tmin"_a, "tmax"_a, "max_hits"_a,
           "threads"_a.none(), "(offsets, t, prim ids, u, v, totals): every hit of each ray, in t order");
-    m.def("collide", &collide<T>, "a"_a, "b"_a, "transform"_a.none(), "first_only"_a, "self"_a, "faces"_a.none(),
-          "threads"_a.none(), "(K, 2) ids of intersecting triangle pairs");
     m.def("distance", &distance<T>, "a"_a, "b"_a, "transform"_a.none(), "threads"_a.none(),
           "Minimum distance between two meshes, the closest points (in a's frame) and their triangles");
 }
