@@ -6,7 +6,9 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 
+#include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <memory>
 #include <vector>
 #include <optional>
@@ -203,8 +205,26 @@ PyObject* dtype_object(nb::dlpack::dtype as);
 
 // A new C-contiguous NumPy array of `as` holding `bytes` bytes copied from `data`.
 nb::object small_numpy(const void* data, std::size_t bytes, std::size_t rows, std::size_t cols, nb::dlpack::dtype as);
-// A new empty (0, 2) int32 array: collide's answer for meshes apart (its shape made once).
+// A new empty (0, 2) int32 array: collide's answer for meshes apart.
 nb::object empty_pairs();
+
+// NumPy's C API (core.cpp is the one source that includes its headers), for the per-call costs of calls that
+// find nothing: loaded once when the module is imported (import_api), before anything below is called.
+void import_api();
+// A 2-D float64 matrix read in place: its shape, data and strides in bytes.
+struct Matrix {
+    std::size_t rows = 0, cols = 0;
+    const char* data = nullptr;
+    std::ptrdiff_t row_stride = 0, col_stride = 0;
+    [[nodiscard]] double at(std::size_t r, std::size_t c) const {
+        double x;
+        std::memcpy(&x, data + std::ptrdiff_t(r) * row_stride + std::ptrdiff_t(c) * col_stride, sizeof x);
+        return x;
+    }
+};
+// Whether h is a NumPy array of native float64 with two dimensions (then m describes it): the fields read
+// straight from the array, where the buffer protocol's export cost a NumPy array a tenth of a microsecond.
+bool float64_matrix(nb::handle h, Matrix& m) noexcept;
 }  // namespace detail_numpy
 
 // Results of at most this many bytes are copied into an array NumPy allocates (numpy.empty and a copy: about a

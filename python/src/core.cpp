@@ -8,6 +8,10 @@
 #include <nanobind/stl/optional.h>
 #include <nanobind/stl/string.h>
 
+// NumPy's C API, in this source alone (common.hpp's detail_numpy declares what the others use of it).
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/arrayobject.h>
+
 #include <bit>
 #include <cstring>
 #include <string>
@@ -116,11 +120,24 @@ nb::object small_numpy(const void* data, std::size_t bytes, std::size_t rows, st
 }
 
 nb::object empty_pairs() {
-    static PyObject* const shape = nb::make_tuple(0, 2).release().ptr();
-    PyObject* args[2] = {shape, dtype_object(nb::dtype<std::int32_t>())};
-    nb::object array = nb::steal(PyObject_Vectorcall(empty_function(), args, 2, nullptr));
+    npy_intp shape[2] = {0, 2};
+    nb::object array = nb::steal(PyArray_SimpleNew(2, shape, NPY_INT32));
     if (!array.is_valid()) throw nb::python_error();
     return array;
+}
+
+void import_api() {
+    if (_import_array() < 0) throw nb::python_error();
+}
+
+bool float64_matrix(nb::handle h, Matrix& m) noexcept {
+    if (!PyArray_Check(h.ptr())) return false;
+    auto* a = reinterpret_cast<PyArrayObject*>(h.ptr());
+    if (PyArray_NDIM(a) != 2 || PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_ISNOTSWAPPED(a)) return false;
+    const npy_intp* shape = PyArray_DIMS(a);
+    const npy_intp* strides = PyArray_STRIDES(a);
+    m = {std::size_t(shape[0]), std::size_t(shape[1]), static_cast<const char*>(PyArray_DATA(a)), strides[0], strides[1]};
+    return true;
 }
 }  // namespace detail_numpy
 
@@ -301,6 +318,7 @@ NB_MODULE(_core, m) {
     namespace nb = nanobind;
     namespace bp = boxwood::python;
     m.doc() = "boxwood's C++ core (use the boxwood package, not this module directly)";
+    bp::detail_numpy::import_api();
     nb::register_exception_translator([](const std::exception_ptr& p, void*) {
         try {
             std::rethrow_exception(p);

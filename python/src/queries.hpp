@@ -67,22 +67,25 @@ std::vector<Vec3<T>> gather_points(const AnyArray& points, const char* name, con
 // other dtypes) to one of these forms, with its messages.
 inline std::optional<std::array<double, 12>> read_placement(nb::handle h, nb::handle convert = nb::handle()) {
     if (h.is_none()) return std::nullopt;
-    // Through BufferArray's buffer read, not nb::ndarray: its import goes through __dlpack__, a capsule and a few
-    // attribute lookups, a fifth of a call that finds nothing. Anything else (tuples, other dtypes) is cast.
+    // A NumPy float64 matrix read in place; other buffers through BufferArray's buffer read, not nb::ndarray (its
+    // import goes through __dlpack__, a capsule and a few attribute lookups, a fifth of a call that finds
+    // nothing). Anything else (tuples, other dtypes) is converted or cast.
+    detail_numpy::Matrix m;
     BufferArray a;
-    if (!PyObject_CheckBuffer(h.ptr()) || !a.acquire(h, false, 0, nullptr) || a.ndim() != 2 || a.dtype() != nb::dtype<double>()) {
-        if (convert.is_valid()) return read_placement(convert(h));
-        return nb::cast<std::array<double, 12>>(h);
+    if (!detail_numpy::float64_matrix(h, m)) {
+        if (!PyObject_CheckBuffer(h.ptr()) || !a.acquire(h, false, 0, nullptr) || a.ndim() != 2 ||
+            a.dtype() != nb::dtype<double>()) {
+            if (convert.is_valid()) return read_placement(convert(h));
+            return nb::cast<std::array<double, 12>>(h);
+        }
+        m = {a.shape(0), a.shape(1), static_cast<const char*>(a.data()), std::ptrdiff_t(a.stride(0) * 8),
+             std::ptrdiff_t(a.stride(1) * 8)};
     }
-    const std::size_t rows = a.shape(0), cols = a.shape(1);
+    const std::size_t rows = m.rows, cols = m.cols;
     if (!((rows == 3 || rows == 4) && cols == 4))
         throw nb::value_error(("transform must have shape (3, 4) or (4, 4), got (" + std::to_string(rows) + ", " +
                                std::to_string(cols) + ")").c_str());
-    auto at = [&](std::size_t r, std::size_t c) {
-        double x;
-        std::memcpy(&x, static_cast<const double*>(a.data()) + r * a.stride(0) + c * a.stride(1), sizeof x);
-        return x;
-    };
+    auto at = [&](std::size_t r, std::size_t c) { return m.at(r, c); };
     if (rows == 4 && !(at(3, 0) == 0.0 && at(3, 1) == 0.0 && at(3, 2) == 0.0 && at(3, 3) == 1.0))
         throw nb::value_error("transform: a (4, 4) matrix must be affine (last row 0, 0, 0, 1)");
     std::array<double, 12> out;
