@@ -52,20 +52,23 @@ public:
     BufferArray() = default;
     BufferArray(const BufferArray&) = delete;
     BufferArray& operator=(const BufferArray&) = delete;
-    BufferArray(BufferArray&& o) noexcept : view_(o.view_), held_(o.held_), dtype_(o.dtype_), array_(std::move(o.array_)) {
+    BufferArray(BufferArray&& o) noexcept
+        : view_(o.view_), held_(o.held_), direct_(o.direct_), dtype_(o.dtype_), array_(std::move(o.array_)) {
         o.held_ = false;
     }
     BufferArray& operator=(BufferArray&& o) noexcept {
         if (this != &o) {
             release();
-            view_ = o.view_, held_ = o.held_, dtype_ = o.dtype_, array_ = std::move(o.array_);
+            view_ = o.view_, held_ = o.held_, direct_ = o.direct_, dtype_ = o.dtype_, array_ = std::move(o.array_);
             o.held_ = false;
         }
         return *this;
     }
     ~BufferArray() { release(); }
 
-    // Reads `src` (writable: asks for a writable buffer). False when it is not an array either way.
+    // Reads `src` (writable: asks for a writable buffer). False when it is not an array either way. A NumPy
+    // array of a plain native dtype is read from its own fields (the view filled in here, a reference held):
+    // the buffer protocol's export of one cost about a tenth of a microsecond, several per small call.
     bool acquire(nb::handle src, bool writable, std::uint8_t flags, nb::detail::cleanup_list* cleanup) noexcept;
 
     [[nodiscard]] std::size_t ndim() const { return held_ ? std::size_t(view_.ndim) : array_.ndim(); }
@@ -81,11 +84,15 @@ public:
 
 private:
     void release() noexcept {
-        if (held_) PyBuffer_Release(&view_);
-        held_ = false;
+        if (held_) {
+            if (direct_) Py_DECREF(view_.obj);
+            else PyBuffer_Release(&view_);
+        }
+        held_ = direct_ = false;
     }
+    bool acquire_numpy(nb::handle src, bool writable) noexcept;  // core.cpp: the NumPy fields into view_
     Py_buffer view_{};
-    bool held_ = false;
+    bool held_ = false, direct_ = false;
     nb::dlpack::dtype dtype_{};
     nb::ndarray<nb::ro, nb::device::cpu> array_;
 };
@@ -198,11 +205,6 @@ Strided1D<T> view_n(const IntervalArg& a, const char* name, std::size_t n) {
 // ---- results handed to NumPy ----
 
 namespace detail_numpy {
-// numpy.empty and the dtype objects small_numpy passes it, looked up once and kept for the life of the
-// process (never released: a static nb::object would be destroyed after the interpreter).
-PyObject* empty_function();
-PyObject* dtype_object(nb::dlpack::dtype as);
-
 // A new C-contiguous NumPy array of `as` holding `bytes` bytes copied from `data`.
 nb::object small_numpy(const void* data, std::size_t bytes, std::size_t rows, std::size_t cols, nb::dlpack::dtype as);
 // A new empty (0, 2) int32 array: collide's answer for meshes apart.
@@ -227,9 +229,9 @@ struct Matrix {
 bool float64_matrix(nb::handle h, Matrix& m) noexcept;
 }  // namespace detail_numpy
 
-// Results of at most this many bytes are copied into an array NumPy allocates (numpy.empty and a copy: about a
-// third of handing NumPy the vector through nanobind's ndarray, which a query of a few points or rays returns
-// several of per call); larger ones are handed over without a copy.
+// Results of at most this many bytes are copied into an array NumPy allocates (PyArray_SimpleNew and a copy;
+// even numpy.empty and a copy were about a third of handing NumPy the vector through nanobind's ndarray, which
+// a query of a few points or rays returns several of per call); larger ones are handed over without a copy.
 inline constexpr std::size_t small_result_bytes = 4096;
 
 // A NumPy array of `v` (rows, or rows x cols when cols > 0): small ones copied (small_numpy), larger ones taking

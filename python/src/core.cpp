@@ -53,9 +53,47 @@ bool buffer_dtype(const Py_buffer& v, nb::dlpack::dtype& out) {
 }
 }  // namespace
 
+bool BufferArray::acquire_numpy(nb::handle src, bool writable) noexcept {
+    if (!PyArray_Check(src.ptr())) return false;
+    auto* a = reinterpret_cast<PyArrayObject*>(src.ptr());
+    const PyArray_Descr* d = PyArray_DESCR(a);
+    const npy_intp size = PyArray_ITEMSIZE(a);
+    if (!PyArray_ISNOTSWAPPED(a) || (writable && !PyArray_ISWRITEABLE(a)) || size <= 0) return false;
+    // The dtypes buffer_dtype reads from a format: float16/32/64, signed and unsigned integers, bool.
+    using C = nb::dlpack::dtype_code;
+    C code;
+    switch (d->kind) {
+        case 'f': code = C::Float; if (size != 2 && size != 4 && size != 8) return false; break;
+        case 'i': code = C::Int; break;
+        case 'u': code = C::UInt; break;
+        case 'b': code = C::Bool; break;
+        default: return false;
+    }
+    if ((code == C::Int || code == C::UInt) && size != 1 && size != 2 && size != 4 && size != 8) return false;
+    const int ndim = PyArray_NDIM(a);
+    const npy_intp* strides = PyArray_STRIDES(a);
+    for (int i = 0; i < ndim; ++i)
+        if (strides[i] % size != 0) return false;
+    static_assert(sizeof(npy_intp) == sizeof(Py_ssize_t));
+    view_ = Py_buffer{};
+    view_.buf = PyArray_DATA(a);
+    view_.obj = src.ptr();
+    Py_INCREF(view_.obj);
+    view_.len = PyArray_NBYTES(a);
+    view_.itemsize = size;
+    view_.readonly = !PyArray_ISWRITEABLE(a);
+    view_.ndim = ndim;
+    view_.shape = reinterpret_cast<Py_ssize_t*>(PyArray_DIMS(a));
+    view_.strides = reinterpret_cast<Py_ssize_t*>(PyArray_STRIDES(a));
+    dtype_ = nb::dlpack::dtype{std::uint8_t(code), std::uint8_t(8 * size), 1};
+    held_ = direct_ = true;
+    return true;
+}
+
 bool BufferArray::acquire(nb::handle src, bool writable, std::uint8_t flags, nb::detail::cleanup_list* cleanup) noexcept {
     release();
     array_ = {};
+    if (acquire_numpy(src, writable)) return true;
     if (PyObject_CheckBuffer(src.ptr())) {
         if (PyObject_GetBuffer(src.ptr(), &view_, PyBUF_RECORDS_RO | (writable ? PyBUF_WRITABLE : 0)) == 0) {
             held_ = true;
@@ -75,56 +113,36 @@ bool BufferArray::acquire(nb::handle src, bool writable, std::uint8_t flags, nb:
 }
 
 namespace detail_numpy {
-PyObject* empty_function() {
-    static PyObject* const f = nb::object(nb::module_::import_("numpy").attr("empty")).release().ptr();
-    return f;
+namespace {
+// NumPy's type number for a result dtype.
+int type_number(nb::dlpack::dtype as) {
+    using C = nb::dlpack::dtype_code;
+    if (as.lanes == 1) {
+        const bool one = as.bits == 8, two = as.bits == 16, four = as.bits == 32, eight = as.bits == 64;
+        if (as.code == std::uint8_t(C::Float))
+            if (two || four || eight) return two ? NPY_FLOAT16 : four ? NPY_FLOAT32 : NPY_FLOAT64;
+        if (as.code == std::uint8_t(C::Int))
+            if (one || two || four || eight) return one ? NPY_INT8 : two ? NPY_INT16 : four ? NPY_INT32 : NPY_INT64;
+        if (as.code == std::uint8_t(C::UInt))
+            if (one || two || four || eight) return one ? NPY_UINT8 : two ? NPY_UINT16 : four ? NPY_UINT32 : NPY_UINT64;
+        if (as.code == std::uint8_t(C::Bool) && one) return NPY_BOOL;
+    }
+    throw std::logic_error("small_numpy: unsupported result dtype");
 }
-
-PyObject* dtype_object(nb::dlpack::dtype as) {
-    // The few result dtypes there are, each made once (the GIL serialises the first calls).
-    struct Entry {
-        std::uint8_t code, bits;
-        PyObject* dtype;
-    };
-    static std::vector<Entry> made;
-    for (const Entry& e : made)
-        if (e.code == as.code && e.bits == as.bits) return e.dtype;
-    const char kind = as.code == std::uint8_t(nb::dlpack::dtype_code::Float) ? 'f'
-                      : as.code == std::uint8_t(nb::dlpack::dtype_code::Int) ? 'i'
-                      : as.code == std::uint8_t(nb::dlpack::dtype_code::UInt) ? 'u'
-                      : as.code == std::uint8_t(nb::dlpack::dtype_code::Bool) ? 'b'
-                                                                                : '\0';
-    if (!kind || as.lanes != 1) throw std::logic_error("small_numpy: unsupported result dtype");
-    const std::string name = kind == 'b' ? std::string("?") : kind + std::to_string(as.bits / 8);
-    PyObject* dtype = nb::object(nb::module_::import_("numpy").attr("dtype")(name)).release().ptr();
-    made.push_back({as.code, as.bits, dtype});
-    return dtype;
-}
+}  // namespace
 
 nb::object small_numpy(const void* data, std::size_t bytes, std::size_t rows, std::size_t cols, nb::dlpack::dtype as) {
-    const nb::object shape = cols ? nb::object(nb::make_tuple(rows, cols)) : nb::object(nb::make_tuple(rows));
-    PyObject* args[2] = {shape.ptr(), dtype_object(as)};
-    nb::object array = nb::steal(PyObject_Vectorcall(empty_function(), args, 2, nullptr));
+    npy_intp shape[2] = {npy_intp(rows), npy_intp(cols)};
+    nb::object array = nb::steal(PyArray_SimpleNew(cols ? 2 : 1, shape, type_number(as)));
     if (!array.is_valid()) throw nb::python_error();
-    if (bytes > 0) {
-        Py_buffer view;
-        if (PyObject_GetBuffer(array.ptr(), &view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) != 0) throw nb::python_error();
-        if (std::size_t(view.len) != bytes) {
-            PyBuffer_Release(&view);
-            throw std::logic_error("small_numpy: the new array's size differs from the result's");
-        }
-        std::memcpy(view.buf, data, bytes);
-        PyBuffer_Release(&view);
-    }
+    auto* a = reinterpret_cast<PyArrayObject*>(array.ptr());
+    if (std::size_t(PyArray_NBYTES(a)) != bytes)
+        throw std::logic_error("small_numpy: the new array's size differs from the result's");
+    if (bytes > 0) std::memcpy(PyArray_DATA(a), data, bytes);
     return array;
 }
 
-nb::object empty_pairs() {
-    npy_intp shape[2] = {0, 2};
-    nb::object array = nb::steal(PyArray_SimpleNew(2, shape, NPY_INT32));
-    if (!array.is_valid()) throw nb::python_error();
-    return array;
-}
+nb::object empty_pairs() { return small_numpy(nullptr, 0, 0, 2, nb::dtype<std::int32_t>()); }
 
 void import_api() {
     if (_import_array() < 0) throw nb::python_error();
