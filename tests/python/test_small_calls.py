@@ -122,11 +122,27 @@ def test_the_core_reads_buffers_and_dlpack_alike_and_refuses_what_it_cannot_read
     # Strided and Fortran-ordered views through the buffer protocol, DLPack-only objects through nb::ndarray.
     wide = np.zeros((50, 7), np.float32)
     wide[:, 2:5] = o
+    # NumPy arrays are read from their own fields: reversed rows and columns (negative strides), a subclass, a
+    # read-only view, the same bytes as a memoryview (the buffer protocol's reader) all give the same hits.
+    class Sub(np.ndarray):
+        pass
+
+    reversed_rows = o[::-1].copy()[::-1]
+    reversed_cols = d[:, ::-1].copy()[:, ::-1]
+    read_only = o.copy()
+    read_only.flags.writeable = False
+    assert reversed_rows.strides[0] < 0 and reversed_cols.strides[1] < 0
     for rays in ((wide[:, 2:5], d, lo, hi), (np.asfortranarray(o), d, lo, hi), (_DLPackOnly(o), _DLPackOnly(d), lo, hi),
-                 (o.astype(np.float64), d, lo.astype(np.float64), hi)):
+                 (o.astype(np.float64), d, lo.astype(np.float64), hi), (reversed_rows, reversed_cols, lo[::-1].copy()[::-1], hi),
+                 (o.view(Sub), d.view(Sub), lo, hi), (read_only, d, lo, hi), (memoryview(o), memoryview(d), lo, hi)):
         got = trace(*rays)
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
+    # Rows of 3 in a wider float array, taken every other row and backwards.
+    back = np.zeros((100, 3), np.float32)
+    back[::2] = o[::-1]
+    got = trace(back[-2::-2], d, lo, hi)
+    np.testing.assert_array_equal(got[1], want[1])
     # A byte-swapped view is refused (neither reader takes it), never misread.
     with pytest.raises(TypeError):
         trace(o.astype(">f4"), d, lo, hi)
