@@ -5,8 +5,9 @@ one call, where there is nothing to find (a loop over placements meets mostly th
 
 The placement is bench/query_peers.py's (rotated 0.5 rad about z through the box centre, shifted along x by 1 and
 2 box diagonals). Both answers are checked empty first. Microseconds per call, best of 5 runs of N calls, three
-rounds: boxwood's Python call, its core call alone, fcl's (a fresh CollisionResult and CollisionRequest per
-call, as query_peers.py times it), and fcl's time over boxwood's.
+rounds: boxwood's call with keywords and with positional arguments (boxwood.collide is the core's own function,
+with no Python wrapper), fcl's (a fresh CollisionResult and CollisionRequest per call, as query_peers.py times
+it), and fcl's time over boxwood's (keywords).
 """
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ def main() -> None:
     bvh = boxwood.BVH(V, F)
     model = fcl_model(fcl, V, F)
     fixed = fcl.CollisionObject(model, fcl.Transform())
-    impl, n = bvh._impl, args.calls
+    n = args.calls
     for shift in (1.0, 2.0):
         R, t = copy_placement(centre, diagonal, shift)
         T = np.hstack([R, t[:, None]])
@@ -52,10 +53,9 @@ def main() -> None:
         assert len(boxwood.collide(bvh, bvh, transform=T)) == 0 and not theirs().is_collision
         for _ in range(3):
             ours = min(timeit.repeat(lambda: boxwood.collide(bvh, bvh, transform=T, threads=1), number=n, repeat=5)) / n
-            core = min(timeit.repeat(lambda: boxwood._core.collide(bvh, bvh, T, False, 1), number=n,
-                                     repeat=5)) / n
+            positional = min(timeit.repeat(lambda: boxwood.collide(bvh, bvh, T, False, 1), number=n, repeat=5)) / n
             other = min(timeit.repeat(theirs, number=n, repeat=5)) / n
-            print(f"{args.mesh}, {shift:g} diagonals apart: boxwood {ours * 1e6:.2f} us (core {core * 1e6:.2f} us), "
+            print(f"{args.mesh}, {shift:g} diagonals apart: boxwood {ours * 1e6:.2f} us (positional {positional * 1e6:.2f} us), "
                   f"fcl {other * 1e6:.2f} us, fcl / boxwood {other / ours:.2f}")
 
 
