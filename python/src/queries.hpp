@@ -407,7 +407,8 @@ bool collide_if(nb::handle a, nb::handle b, nb::handle ia, nb::handle ib, nb::ha
         throw nb::value_error((std::string("a and b must have the same dtype, got ") + nb::str(nb::handle(da)).c_str() +
                                " and " + nb::str(nb::handle(db)).c_str()).c_str());
     }
-    out = collide<T>(*nb::inst_ptr<PyMeshBvh<T>>(ia), *nb::inst_ptr<PyMeshBvh<T>>(ib), transform, convert, first_only, self, faces, threads);
+    out = collide<T>(*nb::inst_ptr<PyMeshBvh<T>>(ia), *nb::inst_ptr<PyMeshBvh<T>>(ib), transform, convert, first_only,
+                     self, faces, threads);
     return true;
 }
 
