@@ -218,6 +218,7 @@ OPTIMIZERS: tuple[str, ...] = tuple(_core.OPTIMIZERS)
 QUALITIES: tuple[str, ...] = tuple(_core.QUALITIES)
 
 _IMPLS = {"float32": _core.MeshBvhF32, "float64": _core.MeshBvhF64}
+_DTYPES = {_core.MeshBvhF32: np.dtype(np.float32), _core.MeshBvhF64: np.dtype(np.float64)}  # BVH.dtype, a lookup
 _FORMAT = "boxwood.BVH/1"  # the metadata's tag: the file came from this class and carries its recipe
 
 
@@ -350,7 +351,7 @@ class BVH:
     @property
     def dtype(self) -> np.dtype:
         """The tree's scalar type (float32 or float64): that of t, u, v, points and normals."""
-        return np.dtype(np.float32 if isinstance(self._impl, _core.MeshBvhF32) else np.float64)
+        return _DTYPES[type(self._impl)]
 
     def _rays(self, origins, directions, tmin, tmax):
         if directions is None:  # one (n, 6) array, as Open3D's RaycastingScene takes
@@ -402,13 +403,12 @@ class BVH:
         """
         o, d, lo, hi = self._rays(origins, directions, tmin, tmax)
         n = len(o)
-        ft = self.dtype
         if out is None:
-            t, u, v = np.empty(n, ft), np.empty(n, ft), np.empty(n, ft)
-            prim = np.empty(n, np.int32)
-            point = np.empty((n, 3), ft) if want_point else None
-            normal = np.empty((n, 3), ft) if want_normal else None
+            t = prim = u = v = None  # the core makes them (four numpy.empty calls were a fifth of a one-ray call)
+            point = np.empty((n, 3), self.dtype) if want_point else None
+            normal = np.empty((n, 3), self.dtype) if want_normal else None
         else:
+            ft = self.dtype
             if not isinstance(out, Hits):
                 raise TypeError(f"out must be a boxwood.Hits, got {type(out).__name__}")
             t, prim, u, v = (_out_array(out, k, (n,), np.int32 if k == "prim_id" else ft)
@@ -416,7 +416,8 @@ class BVH:
             point = _out_array(out, "point", (n, 3), ft, True) if want_point else None
             normal = _out_array(out, "normal", (n, 3), ft, True) if want_normal else None
         counters = np.zeros((n, 2), np.uint32) if stats else None
-        self._impl.intersect(o, d, lo, hi, t, prim, u, v, _threads(threads), counters, point, normal, ray_order)
+        t, prim, u, v = self._impl.intersect(o, d, lo, hi, t, prim, u, v, _threads(threads), counters, point, normal,
+                                             ray_order)
         visited, tested = (counters[:, 0].copy(), counters[:, 1].copy()) if stats else (None, None)
         if out is None:
             return Hits(t, prim, u, v, point, normal, visited, tested)
@@ -431,12 +432,9 @@ class BVH:
         ``intersect``; ``out``, when given, is a C-contiguous writable (n,) bool array to write into, and is returned.
         """
         o, d, lo, hi = self._rays(origins, directions, tmin, tmax)
-        if out is None:
-            out = np.empty(len(o), np.bool_)
-        else:
+        if out is not None:
             _check_out(out, "out", (len(o),), np.bool_)
-        self._impl.occluded(o, d, lo, hi, out, _threads(threads), None, ray_order)
-        return out
+        return self._impl.occluded(o, d, lo, hi, out, _threads(threads), None, ray_order)  # out, or a new array
 
     # ---- point, region and ray-all queries (include/boxwood/query/) ----
 

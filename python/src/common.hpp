@@ -98,7 +98,7 @@ private:
 };
 using AnyArray = BufferArray;
 
-// A writable, C-contiguous 1-D output array of T (the Python layer allocates it, or checks the caller's).
+// A writable, C-contiguous 1-D output array of T, the caller's (see OutArray).
 template <class T>
 class Out1D {
 public:
@@ -116,6 +116,37 @@ private:
 };
 template <class T>
 using OutN3 = nb::ndarray<T, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu>;
+
+namespace detail_numpy {
+// A new C-contiguous 1-D NumPy array of n elements of `as` (uninitialised), its data in *data. Call with the
+// GIL held.
+nb::object new_vector(std::size_t n, nb::dlpack::dtype as, void** data);
+}  // namespace detail_numpy
+
+// An output array of n elements: the caller's (read as Out1D reads it; a TypeError naming `name` otherwise, or a
+// ValueError when its length is not n), or, given None, a new one (NumPy's allocation from C: four numpy.empty
+// calls from Python were a fifth of a call of one ray).
+template <class T>
+struct OutArray {
+    Out1D<T> view;  // the caller's array, held while it is written
+    nb::object array;
+    T* data = nullptr;
+
+    OutArray(nb::handle given, std::size_t n, const char* name) {
+        if (given.is_none()) {
+            void* p = nullptr;
+            array = detail_numpy::new_vector(n, nb::dtype<T>(), &p);
+            data = static_cast<T*>(p);
+            return;
+        }
+        if (!view.acquire(given, 0, nullptr))
+            throw nb::type_error((std::string(name) + " must be a writable, C-contiguous 1-D array of the tree's dtype")
+                                     .c_str());
+        if (view.shape(0) != n) throw nb::value_error("output arrays must match the ray count");
+        array = nb::borrow(given);
+        data = view.data();
+    }
+};
 
 // A per-query scalar argument (tmin, tmax, radii): a Python float, read as itself (the Python layer passes
 // scalars through, not a broadcast array: two array arguments fewer per ray call), or an array (BufferArray).

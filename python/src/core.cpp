@@ -142,6 +142,14 @@ nb::object small_numpy(const void* data, std::size_t bytes, std::size_t rows, st
     return array;
 }
 
+nb::object new_vector(std::size_t n, nb::dlpack::dtype as, void** data) {
+    npy_intp shape[1] = {npy_intp(n)};
+    nb::object array = nb::steal(PyArray_SimpleNew(1, shape, type_number(as)));
+    if (!array.is_valid()) throw nb::python_error();
+    *data = PyArray_DATA(reinterpret_cast<PyArrayObject*>(array.ptr()));
+    return array;
+}
+
 nb::object empty_pairs() { return small_numpy(nullptr, 0, 0, 2, nb::dtype<std::int32_t>()); }
 
 void import_api() {

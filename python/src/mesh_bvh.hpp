@@ -348,30 +348,32 @@ public:
         return scratch_vertices_;
     }
 
-    // Fills t, prim_id, u, v (and counters, points, normals when given) for each ray.
-    void intersect(const AnyArray& origins, const AnyArray& directions, const IntervalArg& tmin, const IntervalArg& tmax,
-                   Out1D<T> t, Out1D<std::int32_t> prim, Out1D<T> u, Out1D<T> v, nb::handle threads,
-                   nb::object counters, nb::object points, nb::object normals, const std::string& ray_order) {
+    // Fills t, prim_id, u, v (and counters, points, normals when given) for each ray and returns (t, prim_id, u,
+    // v): the caller's arrays, or new ones where it passed None.
+    nb::tuple intersect(const AnyArray& origins, const AnyArray& directions, const IntervalArg& tmin,
+                        const IntervalArg& tmax, nb::handle t_given, nb::handle prim_given, nb::handle u_given,
+                        nb::handle v_given, nb::handle threads, nb::object counters, nb::object points,
+                        nb::object normals, const std::string& ray_order) {
         const BatchOptions options = batch_options(threads, ray_order);
         const std::shared_ptr<ThreadPool> lease = pool_lease();
         const RayViews rays = ray_views(origins, directions, tmin, tmax);
         const std::size_t n = rays.size();
-        if (t.shape(0) != n || prim.shape(0) != n || u.shape(0) != n || v.shape(0) != n)
-            throw nb::value_error("output arrays must match the ray count");
+        const OutArray<T> t(t_given, n, "t"), u(u_given, n, "u"), v(v_given, n, "v");
+        const OutArray<std::int32_t> prim(prim_given, n, "prim_id");
         const std::span<TraversalCounters> c = counter_span(counters, n);
         T* pts = optional_n3(points, n, "points");
         T* nrm = optional_n3(normals, n, "normals");
         // Normals are read from the leaf-order triangles; hits and points need the wide form only.
         const std::shared_ptr<MeshState<T>> state = nrm ? snapshot() : snapshot_wide();
         const MeshBvh<T>& mesh = state->mesh;
-        nb::gil_scoped_release release;
+        std::optional<nb::gil_scoped_release> release(std::in_place);  // taken again to make the result
         const std::uint32_t* slot = nrm ? state->leaf_slots().data() : nullptr;
         constexpr T nan = std::numeric_limits<T>::quiet_NaN();
         // Rays are read from the caller's arrays, checked, traced (the 8-wide SIMD kernel for float, chosen once)
         // and written out in one pass, with no gathered copy of the rays or the hits (for cheap rays, such as
         // camera rays that mostly miss, those copies and a separate checking pass are a visible share).
-        T *const t_out = t.data(), *const u_out = u.data(), *const v_out = v.data();
-        std::int32_t* const prim_out = prim.data();
+        T *const t_out = t.data, *const u_out = u.data, *const v_out = v.data;
+        std::int32_t* const prim_out = prim.data;
         // Without points or normals, this write alone: small enough to be inlined into the loop (the general
         // one below was a call per ray, 5% of a camera batch's time).
         auto write_hit = [t_out, u_out, v_out, prim_out](std::size_t i, const Ray<T>&, const Hit<T>& h) {
@@ -400,24 +402,31 @@ public:
             if (pts || nrm) intersect_each<T>(mesh, n, ray_at, write, lease.get(), options, c);
             else intersect_each<T>(mesh, n, ray_at, write_hit, lease.get(), options, c);
         });
+        release.reset();
+        return nb::make_tuple(t.array, prim.array, u.array, v.array);
     }
 
-    void occluded(const AnyArray& origins, const AnyArray& directions, const IntervalArg& tmin, const IntervalArg& tmax,
-                  Out1D<bool> out, nb::handle threads, nb::object counters, const std::string& ray_order) {
+    // Fills out (None: a new array) with whether each ray hits anything, and returns it.
+    nb::object occluded(const AnyArray& origins, const AnyArray& directions, const IntervalArg& tmin,
+                        const IntervalArg& tmax, nb::handle out_given, nb::handle threads, nb::object counters,
+                        const std::string& ray_order) {
         const BatchOptions options = batch_options(threads, ray_order);
         const std::shared_ptr<ThreadPool> lease = pool_lease();
         const RayViews rays = ray_views(origins, directions, tmin, tmax);
         const std::size_t n = rays.size();
-        if (out.shape(0) != n) throw nb::value_error("output array must match the ray count");
+        const OutArray<bool> out(out_given, n, "out");
         const std::span<TraversalCounters> c = counter_span(counters, n);
         const std::shared_ptr<MeshState<T>> state = snapshot_wide();
         const MeshBvh<T>& mesh = state->mesh;
-        nb::gil_scoped_release release;
-        bool* result = out.data();
-        with_rays(rays, [&](const auto& ray_at) {
-            occluded_each<T>(mesh, n, ray_at, [result](std::size_t i, const Ray<T>&, bool o) { result[i] = o; }, lease.get(),
-                             options, c);
-        });
+        {
+            nb::gil_scoped_release release;
+            bool* result = out.data;
+            with_rays(rays, [&](const auto& ray_at) {
+                occluded_each<T>(mesh, n, ray_at, [result](std::size_t i, const Ray<T>&, bool o) { result[i] = o; },
+                                 lease.get(), options, c);
+            });
+        }
+        return out.array;
     }
 
     nb::dict stats(bool overlap) {
@@ -741,10 +750,11 @@ void register_mesh_bvh(nb::module_& m, const char* name) {
                       const std::optional<std::string>&, const nb::dict&, nb::handle>(),
              "vertices"_a, "faces"_a, "builder"_a.none(), "optimizer"_a.none(), "quality"_a.none(), "settings"_a,
              "threads"_a.none())
-        .def("intersect", &C::intersect, "origins"_a, "directions"_a, "tmin"_a, "tmax"_a, "t"_a, "prim_id"_a, "u"_a,
-             "v"_a, "threads"_a.none(), "counters"_a.none(), "points"_a.none(), "normals"_a.none(), "ray_order"_a = "auto")
-        .def("occluded", &C::occluded, "origins"_a, "directions"_a, "tmin"_a, "tmax"_a, "out"_a, "threads"_a.none(),
-             "counters"_a.none(), "ray_order"_a = "auto")
+        .def("intersect", &C::intersect, "origins"_a, "directions"_a, "tmin"_a, "tmax"_a, "t"_a.none(),
+             "prim_id"_a.none(), "u"_a.none(), "v"_a.none(), "threads"_a.none(), "counters"_a.none(), "points"_a.none(),
+             "normals"_a.none(), "ray_order"_a = "auto")
+        .def("occluded", &C::occluded, "origins"_a, "directions"_a, "tmin"_a, "tmax"_a, "out"_a.none(),
+             "threads"_a.none(), "counters"_a.none(), "ray_order"_a = "auto")
         .def("stats", &C::stats, "overlap"_a = false)
         .def("bounds", &C::bounds)
         .def("set_recipe", &C::set_recipe, "builder"_a.none(), "optimizer"_a.none(), "quality"_a.none(), "settings"_a,

@@ -47,6 +47,22 @@ def test_small_and_large_results_agree_and_are_the_callers_own(dtype):
         _fresh(ids, np.int32, (n, 3))
         np.testing.assert_array_equal(ids, whole_ids[:n])
         np.testing.assert_array_equal(d, whole_d[:n])
+    # Rays: the core makes the result arrays when the caller gives none (every size, both dtypes, 0 rays too).
+    o = (points * 2.0).astype(dtype)
+    directions = (-o).astype(dtype)
+    whole_hits, whole_occ = bvh.intersect(o, directions), bvh.occluded(o, directions)
+    assert (whole_hits.prim_id >= 0).sum() > 900
+    for n in (0, 1, 300, 1000):
+        hits = bvh.intersect(o[:n], directions[:n])
+        for name, kind in (("t", dtype), ("prim_id", np.int32), ("u", dtype), ("v", dtype)):
+            _fresh(getattr(hits, name), kind, (n,))
+            np.testing.assert_array_equal(getattr(hits, name), getattr(whole_hits, name)[:n], err_msg=f"{name}, n={n}")
+        occ = bvh.occluded(o[:n], directions[:n])
+        _fresh(occ, np.bool_, (n,))
+        np.testing.assert_array_equal(occ, whole_occ[:n])
+    h1, h2 = bvh.intersect(o[:2], directions[:2]), bvh.intersect(o[:2], directions[:2])
+    assert not any(np.shares_memory(getattr(h1, k), getattr(h2, k)) for k in ("t", "prim_id", "u", "v"))
+    assert not np.shares_memory(h1.t, h1.u) and not np.shares_memory(bvh.occluded(o[:2], directions[:2]), whole_occ)
     # Two calls never share memory: writing one result leaves the other as it was.
     a, b = bvh.closest_point(points[:2]), bvh.closest_point(points[:2])
     a.distance[:] = -7
