@@ -1,5 +1,6 @@
 // boxwood._core: the nanobind module. Arrays in, arrays out; the GIL is released around every build and
-// batch query. Outputs are allocated by the Python layer (python/boxwood/bvh.py) and filled here.
+// batch query. Results are NumPy arrays made here (NumPy's C API, this source alone), or a caller's `out=`
+// arrays that python/boxwood/bvh.py checks and passes in.
 //
 // Each capability is bound in its own source (threads.cpp, mesh_bvh_f32.cpp / mesh_bvh_f64.cpp over
 // mesh_bvh.hpp, serialize.cpp) through a register_* function declared in common.hpp; a new binding adds a
