@@ -6,6 +6,7 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
@@ -118,9 +119,9 @@ template <class T>
 using OutN3 = nb::ndarray<T, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu>;
 
 namespace detail_numpy {
-// A new C-contiguous 1-D NumPy array of n elements of `as` (uninitialised), its data in *data. Call with the
-// GIL held.
-nb::object new_vector(std::size_t n, nb::dlpack::dtype as, void** data);
+// A new C-contiguous NumPy array of `as` (uninitialised), rows long (rows x cols when cols > 0), its data in
+// *data. Call with the GIL held.
+nb::object new_array(std::size_t rows, std::size_t cols, nb::dlpack::dtype as, void** data);
 }  // namespace detail_numpy
 
 // An output array of n elements: the caller's (read as Out1D reads it; a TypeError naming `name` otherwise, or a
@@ -135,7 +136,7 @@ struct OutArray {
     OutArray(nb::handle given, std::size_t n, const char* name) {
         if (given.is_none()) {
             void* p = nullptr;
-            array = detail_numpy::new_vector(n, nb::dtype<T>(), &p);
+            array = detail_numpy::new_array(n, 0, nb::dtype<T>(), &p);
             data = static_cast<T*>(p);
             return;
         }
@@ -233,31 +234,21 @@ Strided1D<T> view_n(const IntervalArg& a, const char* name, std::size_t n) {
     return view_n<T>(a.array(), name, n);
 }
 
+// The transform argument of collide and distance: None (the identity), the 12 row-major values [M | t] that
+// boxwood.bvh._placement makes of any (3, 4) or (4, 4) input, or a float64 (3, 4) / (4, 4) array as the caller
+// gave it, read (BufferArray: a NumPy array's own fields) and checked here (_placement's conversion was most of a
+// call on meshes that are apart). `convert`, where given, is the Python layer's conversion of any other input
+// (boxwood.bvh._transform_arg: lists, other dtypes) to one of these forms, with its messages (core.cpp).
+std::optional<std::array<double, 12>> read_placement(nb::handle h, nb::handle convert = nb::handle());
+
 // ---- results handed to NumPy ----
 
 namespace detail_numpy {
 // A new C-contiguous NumPy array of `as` holding `bytes` bytes copied from `data`.
 nb::object small_numpy(const void* data, std::size_t bytes, std::size_t rows, std::size_t cols, nb::dlpack::dtype as);
-// A new empty (0, 2) int32 array: collide's answer for meshes apart.
-nb::object empty_pairs();
-
-// NumPy's C API (core.cpp is the one source that includes its headers), for the per-call costs of calls that
-// find nothing: loaded once when the module is imported (import_api), before anything below is called.
+// NumPy's C API (core.cpp is the one source that includes its headers): loaded once when the module is
+// imported, before anything in detail_numpy is called.
 void import_api();
-// A 2-D float64 matrix read in place: its shape, data and strides in bytes.
-struct Matrix {
-    std::size_t rows = 0, cols = 0;
-    const char* data = nullptr;
-    std::ptrdiff_t row_stride = 0, col_stride = 0;
-    [[nodiscard]] double at(std::size_t r, std::size_t c) const {
-        double x;
-        std::memcpy(&x, data + std::ptrdiff_t(r) * row_stride + std::ptrdiff_t(c) * col_stride, sizeof x);
-        return x;
-    }
-};
-// Whether h is a NumPy array of native float64 with two dimensions (then m describes it): the fields read
-// straight from the array, where the buffer protocol's export cost a NumPy array a tenth of a microsecond.
-bool float64_matrix(nb::handle h, Matrix& m) noexcept;
 }  // namespace detail_numpy
 
 // Results of at most this many bytes are copied into an array NumPy allocates (PyArray_SimpleNew and a copy;
@@ -304,9 +295,9 @@ void register_serialize(nb::module_& m);     // file_info (serialize.cpp)
 void register_queries_f32(nb::module_& m);   // point, region, pair and ray-all queries (queries_f32.cpp)
 void register_queries_f64(nb::module_& m);   // the same over MeshBvhF64 (queries_f64.cpp)
 // collide over two MeshBvhF32 (queries_f32.cpp) or two MeshBvhF64 (queries_f64.cpp): detail_py::collide_if.
-bool collide_f32(nb::handle a, nb::handle b, nb::handle ia, nb::handle ib, nb::handle transform, nb::handle convert,
+bool collide_f32(nb::handle a, nb::handle b, nb::handle ia, nb::handle ib, const std::optional<std::array<double, 12>>& rows,
                  bool first_only, bool self, nb::handle faces, nb::handle threads, nb::object& out);
-bool collide_f64(nb::handle a, nb::handle b, nb::handle ia, nb::handle ib, nb::handle transform, nb::handle convert,
+bool collide_f64(nb::handle a, nb::handle b, nb::handle ia, nb::handle ib, const std::optional<std::array<double, 12>>& rows,
                  bool first_only, bool self, nb::handle faces, nb::handle threads, nb::object& out);
 void register_scene(nb::module_& m);         // SceneF32, SceneF64 (scene.cpp)
 void register_dynamic_tree(nb::module_& m);  // DynamicTree (dynamic_tree.cpp)

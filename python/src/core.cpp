@@ -6,6 +6,7 @@
 // mesh_bvh.hpp, serialize.cpp) through a register_* function declared in common.hpp; a new binding adds a
 // source to python/CMakeLists.txt and one call below.
 #include <nanobind/nanobind.h>
+#include <nanobind/stl/array.h>
 #include <nanobind/stl/optional.h>
 #include <nanobind/stl/string.h>
 
@@ -132,41 +133,54 @@ int type_number(nb::dlpack::dtype as) {
 }
 }  // namespace
 
-nb::object small_numpy(const void* data, std::size_t bytes, std::size_t rows, std::size_t cols, nb::dlpack::dtype as) {
+nb::object new_array(std::size_t rows, std::size_t cols, nb::dlpack::dtype as, void** data) {
     npy_intp shape[2] = {npy_intp(rows), npy_intp(cols)};
     nb::object array = nb::steal(PyArray_SimpleNew(cols ? 2 : 1, shape, type_number(as)));
-    if (!array.is_valid()) throw nb::python_error();
-    auto* a = reinterpret_cast<PyArrayObject*>(array.ptr());
-    if (std::size_t(PyArray_NBYTES(a)) != bytes)
-        throw std::logic_error("small_numpy: the new array's size differs from the result's");
-    if (bytes > 0) std::memcpy(PyArray_DATA(a), data, bytes);
-    return array;
-}
-
-nb::object new_vector(std::size_t n, nb::dlpack::dtype as, void** data) {
-    npy_intp shape[1] = {npy_intp(n)};
-    nb::object array = nb::steal(PyArray_SimpleNew(1, shape, type_number(as)));
     if (!array.is_valid()) throw nb::python_error();
     *data = PyArray_DATA(reinterpret_cast<PyArrayObject*>(array.ptr()));
     return array;
 }
 
-nb::object empty_pairs() { return small_numpy(nullptr, 0, 0, 2, nb::dtype<std::int32_t>()); }
+nb::object small_numpy(const void* data, std::size_t bytes, std::size_t rows, std::size_t cols, nb::dlpack::dtype as) {
+    void* out = nullptr;
+    nb::object array = new_array(rows, cols, as, &out);
+    if (std::size_t(PyArray_NBYTES(reinterpret_cast<PyArrayObject*>(array.ptr()))) != bytes)
+        throw std::logic_error("small_numpy: the new array's size differs from the result's");
+    if (bytes > 0) std::memcpy(out, data, bytes);
+    return array;
+}
 
 void import_api() {
     if (_import_array() < 0) throw nb::python_error();
 }
-
-bool float64_matrix(nb::handle h, Matrix& m) noexcept {
-    if (!PyArray_Check(h.ptr())) return false;
-    auto* a = reinterpret_cast<PyArrayObject*>(h.ptr());
-    if (PyArray_NDIM(a) != 2 || PyArray_TYPE(a) != NPY_DOUBLE || !PyArray_ISNOTSWAPPED(a)) return false;
-    const npy_intp* shape = PyArray_DIMS(a);
-    const npy_intp* strides = PyArray_STRIDES(a);
-    m = {std::size_t(shape[0]), std::size_t(shape[1]), static_cast<const char*>(PyArray_DATA(a)), strides[0], strides[1]};
-    return true;
-}
 }  // namespace detail_numpy
+
+std::optional<std::array<double, 12>> read_placement(nb::handle h, nb::handle convert) {
+    if (h.is_none()) return std::nullopt;
+    // Not nb::ndarray: its import goes through __dlpack__, a capsule and a few attribute lookups, a fifth of a
+    // call that finds nothing. Anything else (tuples, other dtypes) is converted or cast.
+    BufferArray a;
+    if (!PyObject_CheckBuffer(h.ptr()) || !a.acquire(h, false, 0, nullptr) || a.ndim() != 2 || a.dtype() != nb::dtype<double>()) {
+        if (convert.is_valid()) return read_placement(convert(h));
+        return nb::cast<std::array<double, 12>>(h);
+    }
+    const std::size_t rows = a.shape(0), cols = a.shape(1);
+    if (!((rows == 3 || rows == 4) && cols == 4))
+        throw nb::value_error(("transform must have shape (3, 4) or (4, 4), got (" + std::to_string(rows) + ", " +
+                               std::to_string(cols) + ")").c_str());
+    auto at = [&](std::size_t r, std::size_t c) {
+        double x;
+        std::memcpy(&x, static_cast<const double*>(a.data()) + std::int64_t(r) * a.stride(0) + std::int64_t(c) * a.stride(1),
+                    sizeof x);
+        return x;
+    };
+    if (rows == 4 && !(at(3, 0) == 0.0 && at(3, 1) == 0.0 && at(3, 2) == 0.0 && at(3, 3) == 1.0))
+        throw nb::value_error("transform: a (4, 4) matrix must be affine (last row 0, 0, 0, 1)");
+    std::array<double, 12> out;
+    for (std::size_t r = 0; r < 3; ++r)
+        for (std::size_t c = 0; c < 4; ++c) out[4 * r + c] = at(r, c);
+    return out;
+}
 
 namespace {
 // What boxwood.collide needs of the Python layer, looked up once and kept for the life of the process (never
@@ -209,9 +223,11 @@ nb::object collide(nb::handle a, nb::handle b, nb::handle transform, nb::handle 
     }
     nb::object count = nb::borrow(threads);
     if (!threads.is_none() && !PyLong_CheckExact(threads.ptr())) count = nb::handle(names.threads_arg)(threads);
+    resolve_threads(count);  // checked before the answer between meshes apart, as in every call
+    const std::optional<std::array<double, 12>> rows = read_placement(transform, names.transform_arg);
     nb::object out;
-    if (collide_f32(a, b, ia, ib, transform, names.transform_arg, first != 0, self, faces, count, out) ||
-        collide_f64(a, b, ia, ib, transform, names.transform_arg, first != 0, self, faces, count, out))
+    if (collide_f32(a, b, ia, ib, rows, first != 0, self, faces, count, out) ||
+        collide_f64(a, b, ia, ib, rows, first != 0, self, faces, count, out))
         return out;
     throw nb::type_error("a and b must be boxwood.BVH objects");
 }

@@ -60,40 +60,6 @@ std::vector<Vec3<T>> gather_points(const AnyArray& points, const char* name, con
     return out;
 }
 
-// The transform argument of collide and distance: None (the identity), the 12 row-major values [M | t] that
-// boxwood.bvh._placement makes of any (3, 4) or (4, 4) input, or a float64 (3, 4) / (4, 4) array as the caller
-// gave it, read and checked here (_placement's conversion was most of a call on meshes that are apart).
-// `convert`, where given, is the Python layer's conversion of any other input (boxwood.bvh._transform_arg: lists,
-// other dtypes) to one of these forms, with its messages.
-inline std::optional<std::array<double, 12>> read_placement(nb::handle h, nb::handle convert = nb::handle()) {
-    if (h.is_none()) return std::nullopt;
-    // A NumPy float64 matrix read in place; other buffers through BufferArray's buffer read, not nb::ndarray (its
-    // import goes through __dlpack__, a capsule and a few attribute lookups, a fifth of a call that finds
-    // nothing). Anything else (tuples, other dtypes) is converted or cast.
-    detail_numpy::Matrix m;
-    BufferArray a;
-    if (!detail_numpy::float64_matrix(h, m)) {
-        if (!PyObject_CheckBuffer(h.ptr()) || !a.acquire(h, false, 0, nullptr) || a.ndim() != 2 ||
-            a.dtype() != nb::dtype<double>()) {
-            if (convert.is_valid()) return read_placement(convert(h));
-            return nb::cast<std::array<double, 12>>(h);
-        }
-        m = {a.shape(0), a.shape(1), static_cast<const char*>(a.data()), std::ptrdiff_t(a.stride(0) * 8),
-             std::ptrdiff_t(a.stride(1) * 8)};
-    }
-    const std::size_t rows = m.rows, cols = m.cols;
-    if (!((rows == 3 || rows == 4) && cols == 4))
-        throw nb::value_error(("transform must have shape (3, 4) or (4, 4), got (" + std::to_string(rows) + ", " +
-                               std::to_string(cols) + ")").c_str());
-    auto at = [&](std::size_t r, std::size_t c) { return m.at(r, c); };
-    if (rows == 4 && !(at(3, 0) == 0.0 && at(3, 1) == 0.0 && at(3, 2) == 0.0 && at(3, 3) == 1.0))
-        throw nb::value_error("transform: a (4, 4) matrix must be affine (last row 0, 0, 0, 1)");
-    std::array<double, 12> out;
-    for (std::size_t r = 0; r < 3; ++r)
-        for (std::size_t c = 0; c < 4; ++c) out[4 * r + c] = at(r, c);
-    return out;
-}
-
 // Affine placement from 12 row-major values [M | t] (the Python layer accepts (3, 4) and (4, 4)).
 template <class T>
 Transform<T> placement(const std::optional<std::array<double, 12>>& m) {
@@ -331,20 +297,19 @@ nb::tuple intersect_all(const PyMeshBvh<T>& bvh, const AnyArray& origins, const 
                           to_numpy(std::move(r.total), n));
 }
 
-// Pairs (K, 2) of intersecting triangles of a and b (b placed in a's frame); with self (a is b), a's own
+// Pairs (K, 2) of intersecting triangles of a and b (b placed in a's frame by `rows`, read_placement's values,
+// and `threads` already checked: core.cpp's boxwood.collide does both); with self (a is b), a's own
 // intersecting pairs instead, skipping triangles that share a vertex index in `faces` (None: none skipped).
-// `convert` as in read_placement.
 template <class T>
-nb::object collide(const PyMeshBvh<T>& a, const PyMeshBvh<T>& b, nb::handle transform, nb::handle convert,
+nb::object collide(const PyMeshBvh<T>& a, const PyMeshBvh<T>& b, const std::optional<std::array<double, 12>>& rows,
                    bool first_only, bool self, nb::handle faces, nb::handle threads) {
-    resolve_threads(threads);  // checked before the early answer below, as in every call
     CollideConfig config;
     config.stop = first_only ? CollideStop::first_contact : CollideStop::all_pairs;
-    const Transform<T> b_to_a = placement<T>(read_placement(transform, convert));
+    const Transform<T> b_to_a = placement<T>(rows);
     const auto sa = a.snapshot(), sb = &a == &b ? sa : b.snapshot();
     // Meshes whose roots are apart are answered here, without the pool, the GIL's release or any buffer: in a
     // loop over placements that is most calls, and this set-up was most of their time.
-    if (!self && !may_collide<T>(sa->mesh, sb->mesh, b_to_a, config)) return detail_numpy::empty_pairs();
+    if (!self && !may_collide<T>(sa->mesh, sb->mesh, b_to_a, config)) return ids_to_numpy({}, 0, 2);
     const Lease lease(threads);
     std::vector<std::array<std::int64_t, 3>> f;
     if (self && !faces.is_none()) {
@@ -397,7 +362,7 @@ nb::dict distance(const PyMeshBvh<T>& a, const PyMeshBvh<T>& b, nb::handle trans
 // collide (core.cpp's boxwood.collide) over the trees `ia` and `ib` when both are PyMeshBvh<T>: false, and
 // nothing done, when neither is; a ValueError when only one is (their dtypes differ; `a` and `b` name them).
 template <class T>
-bool collide_if(nb::handle a, nb::handle b, nb::handle ia, nb::handle ib, nb::handle transform, nb::handle convert,
+bool collide_if(nb::handle a, nb::handle b, nb::handle ia, nb::handle ib, const std::optional<std::array<double, 12>>& rows,
                 bool first_only, bool self, nb::handle faces, nb::handle threads, nb::object& out) {
     const bool is_a = nb::isinstance<PyMeshBvh<T>>(ia), is_b = nb::isinstance<PyMeshBvh<T>>(ib);
     if (!is_a && !is_b) return false;
@@ -407,8 +372,8 @@ bool collide_if(nb::handle a, nb::handle b, nb::handle ia, nb::handle ib, nb::ha
         throw nb::value_error((std::string("a and b must have the same dtype, got ") + nb::str(nb::handle(da)).c_str() +
                                " and " + nb::str(nb::handle(db)).c_str()).c_str());
     }
-    out = collide<T>(*nb::inst_ptr<PyMeshBvh<T>>(ia), *nb::inst_ptr<PyMeshBvh<T>>(ib), transform, convert, first_only,
-                     self, faces, threads);
+    out = collide<T>(*nb::inst_ptr<PyMeshBvh<T>>(ia), *nb::inst_ptr<PyMeshBvh<T>>(ib), rows, first_only, self, faces,
+                     threads);
     return true;
 }
 

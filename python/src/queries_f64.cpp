@@ -3,8 +3,8 @@
 
 namespace boxwood::python {
 void register_queries_f64(nb::module_& m) { register_queries<double>(m); }
-bool collide_f64(nb::handle a, nb::handle b, nb::handle ia, nb::handle ib, nb::handle transform, nb::handle convert,
+bool collide_f64(nb::handle a, nb::handle b, nb::handle ia, nb::handle ib, const std::optional<std::array<double, 12>>& rows,
                  bool first_only, bool self, nb::handle faces, nb::handle threads, nb::object& out) {
-    return detail_py::collide_if<double>(a, b, ia, ib, transform, convert, first_only, self, faces, threads, out);
+    return detail_py::collide_if<double>(a, b, ia, ib, rows, first_only, self, faces, threads, out);
 }
 }  // namespace boxwood::python
