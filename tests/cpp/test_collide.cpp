@@ -8,7 +8,9 @@
 #include <cmath>
 #include <cstdint>
 #include <random>
+#include <string>
 #include <thread>
+#include <type_traits>
 #include <vector>
 
 #include "boxwood/math/transform.hpp"
@@ -52,25 +54,38 @@ Transform<T> random_rigid(std::mt19937& rng, T offset) {
     return Transform<T>::rigid(axis, u(rng), normalize(Vec3<T>{g(rng), g(rng), g(rng)}) * offset);
 }
 
+// Every walk collide has for T: the binary walk with each cull, and for float the wide walk (query/collide_wide.hpp)
+// with each kernel this CPU runs.
+template <class T>
+std::vector<CollideConfig> walk_variants() {
+    std::vector<CollideConfig> out;
+    for (BoxCull cull : {BoxCull::oriented, BoxCull::aabb}) out.push_back({.cull = cull, .wide = false});
+    if constexpr (std::is_same_v<T, float>)
+        for (Isa isa : {Isa::scalar, Isa::avx2})  // (AVX-512 machines run the AVX2 kernel)
+            if (cpu_supports(isa)) out.push_back({.cull = BoxCull::aabb, .wide = true, .isa = isa});
+    return out;
+}
+
 template <class T>
 void check_pair(const std::vector<Triangle<T>>& a, const std::vector<Triangle<T>>& b, const Transform<T>& m,
                 ThreadPool* pool, std::size_t* total = nullptr) {
     const MeshBvh<T> ma = build_mesh_bvh<T>(a), mb = build_mesh_bvh<T>(b);
     const auto want = brute_collide(a, b, m);
     if (total) *total += want.size();
-    for (BoxCull cull : {BoxCull::oriented, BoxCull::aabb}) {
-        CollideConfig config;
-        config.cull = cull;
-        ASSERT_EQ(collide(ma, mb, m, config, pool), want) << "cull " << int(cull);
+    for (const CollideConfig& variant : walk_variants<T>()) {
+        CollideConfig config = variant;
+        const std::string cull = "cull " + std::to_string(int(config.cull)) + ", wide " + std::to_string(config.wide) +
+                                 ", isa " + std::string(name(config.isa));
+        ASSERT_EQ(collide(ma, mb, m, config, pool), want) << cull;
         config.stop = CollideStop::first_contact;
         const auto first = collide(ma, mb, m, config, pool);
-        ASSERT_EQ(first.size(), want.empty() ? 0u : 1u);
+        ASSERT_EQ(first.size(), want.empty() ? 0u : 1u) << cull;
         // Spatial splits (a triangle referenced from several leaves) give the same pairs, once each.
         const BuildRecipe<T> sbvh = duplicating_recipe<T>();
         config.stop = CollideStop::all_pairs;
-        ASSERT_EQ(collide(build_mesh_bvh<T>(a, sbvh), build_mesh_bvh<T>(b, sbvh), m, config, pool), want);
+        ASSERT_EQ(collide(build_mesh_bvh<T>(a, sbvh), build_mesh_bvh<T>(b, sbvh), m, config, pool), want) << cull;
         if (!first.empty()) {
-            EXPECT_TRUE(std::binary_search(want.begin(), want.end(), first[0]));
+            EXPECT_TRUE(std::binary_search(want.begin(), want.end(), first[0])) << cull;
         }
     }
 }
@@ -159,6 +174,116 @@ TYPED_TEST(Collide, SharedMeshSubsample) {
         check_pair(sub, sub, back * random_rigid<T>(rng, offset) * to_origin, &pool, &total);
     }
     EXPECT_GT(total, 10u);
+}
+
+TYPED_TEST(Collide, FarFromTheOrigin) {
+    // b's vertices far from the origin and placed back next to a: the transform's products and translation
+    // cancel (the placed boxes' widening for that is tested on its own in CollideWide.PlacedChildBoxes...).
+    using T = TypeParam;
+    const auto a = as_scalar<T>(make_sphere(4, {0, 0, 0}, 1).triangles());
+    std::vector<Triangle<T>> b = as_scalar<T>(make_sphere(4, {0, 0, 0}, 1).triangles());
+    const Vec3<T> far{T(3000), T(-2000), T(1000)};
+    for (auto& t : b) t = {t.p0 + far, t.p1 + far, t.p2 + far};
+    std::mt19937 rng(11);
+    std::size_t total = 0;
+    for (int k = 0; k < 3; ++k) {
+        Transform<T> back;
+        back.translation = -far;
+        check_pair(a, b, random_rigid<T>(rng, T(0.3) + T(0.4) * T(k)) * back, nullptr, &total);
+    }
+    EXPECT_GT(total, 50u);
+}
+
+TEST(CollideWide, PlacedChildBoxesHoldEveryPlacedPoint) {
+    // The wide walk's cull carries b's child boxes into a's frame (detail::place_box and each kernel's
+    // placed_children): every point of a box, placed by Transform::apply_point as the narrow phase places
+    // triangles, must land inside, also where the transform's products and translation cancel (boxes far from
+    // the origin brought back to it), and the mask must be the lanes whose placed box overlaps the query box.
+    std::mt19937 rng(21);
+    std::uniform_real_distribution<float> unit(0.0f, 1.0f);
+    std::normal_distribution<float> g;
+    std::vector<Isa> isas{Isa::scalar};
+    if (cpu_supports(Isa::avx2)) isas.push_back(Isa::avx2);
+    for (int trial = 0; trial < 400; ++trial) {
+        const float reach = std::pow(10.0f, 4.0f * unit(rng));  // 1 to 1e4 from the origin
+        const Vec3<float> far = normalize(Vec3<float>{g(rng), g(rng), g(rng)}) * reach;
+        const Transform<float> turn = Transform<float>::rigid(normalize(Vec3<float>{g(rng), g(rng), g(rng)}), 6.28f * unit(rng), {0, 0, 0});
+        Transform<float> m = turn;
+        m.translation = -turn.apply_direction(far) + Vec3<float>{g(rng), g(rng), g(rng)} * 0.01f;
+        const detail::WideCollideFrame frame(m);
+        WideNode<8> node;
+        for (std::size_t l = 0; l < 7; ++l) {  // lane 7 stays empty
+            const Vec3<float> c = far + Vec3<float>{g(rng), g(rng), g(rng)} * 0.1f;
+            const Vec3<float> h = Vec3<float>{unit(rng), unit(rng), unit(rng)} * std::pow(10.0f, -3.0f * unit(rng));
+            node.set_box(l, {c - h, c + h});
+            node.child[l] = std::uint32_t(l);
+        }
+        const float query[6] = {-0.05f, -0.05f, -0.05f, 0.05f, 0.05f, 0.05f};
+        for (Isa isa : isas) {
+            alignas(32) float out[6][8];
+            const unsigned mask = isa == Isa::scalar ? detail::collide_wide_scalar::placed_children(node, detail::collide_wide_scalar::Frame(frame), query, out)
+#if BOXWOOD_X86
+                                                     : detail::collide_wide_avx2::placed_children(node, detail::collide_wide_avx2::Frame(frame), query, out);
+#else
+                                                     : 0u;
+#endif
+            EXPECT_EQ(mask & 0x80u, 0u) << "the empty lane";
+            for (std::size_t l = 0; l < 7; ++l) {
+                const float placed[6] = {out[0][l], out[1][l], out[2][l], out[3][l], out[4][l], out[5][l]};
+                EXPECT_EQ((mask >> l) & 1u, unsigned(detail::boxes6_overlap(placed, query))) << trial << " lane " << l;
+                const Aabb<float> b = node.box(l);
+                for (int k = 0; k < 16; ++k) {
+                    Vec3<float> p;
+                    for (std::size_t a = 0; a < 3; ++a)
+                        p[a] = k < 8 ? ((k >> a) & 1 ? b.hi[a] : b.lo[a]) : b.lo[a] + (b.hi[a] - b.lo[a]) * unit(rng);
+                    const Vec3<float> q = m.apply_point(p);
+                    for (std::size_t a = 0; a < 3; ++a)
+                        ASSERT_TRUE(placed[a] <= q[a] && q[a] <= placed[a + 3])
+                            << name(isa) << " trial " << trial << " lane " << l << " axis " << a << ": " << q[a] << " outside ["
+                            << placed[a] << ", " << placed[a + 3] << "], reach " << reach;
+                }
+            }
+        }
+    }
+}
+
+TEST(CollideWide, EqualsTheBinaryWalkOnSharedMeshes) {
+    // Whole shared meshes against a rotated copy (too many triangles for brute force): the wide walk's pairs,
+    // every kernel, on 1 thread and on a pool, against the binary walk's, from touching to apart.
+    for (const char* scene : {"bunny", "armadillo"}) {
+        const auto mesh = load_shared(scene);
+        if (!mesh) GTEST_SKIP() << scene << ".ply not found";
+        const auto tris = mesh->triangles();
+        const MeshBvh<float> m = build_mesh_bvh<float>(tris);
+        ASSERT_FALSE(m.wide.empty());
+        const Aabb<float> box = m.bvh.nodes[0].bounds();
+        const Vec3<float> c = box.center();
+        const float diagonal = length(box.hi - box.lo);
+        ThreadPool pool(3);
+        std::size_t total = 0;
+        for (float shift : {0.0f, 0.2f, 0.45f, 0.55f}) {
+            Transform<float> to_origin, back;
+            to_origin.translation = -c;
+            back.translation = c + Vec3<float>{shift * diagonal, 0, 0};
+            const Transform<float> place = back * Transform<float>::rigid({0, 0, 1}, 0.5f, {0, 0, 0}) * to_origin;
+            const auto want = collide(m, m, place, {.wide = false});
+            total += want.size();
+            for (const CollideConfig& config : walk_variants<float>()) {
+                if (!config.wide) continue;
+                for (ThreadPool* p : {static_cast<ThreadPool*>(nullptr), &pool}) {
+                    ASSERT_EQ(collide(m, m, place, config, p), want) << scene << " shift " << shift << " " << name(config.isa);
+                    CollideConfig first = config;
+                    first.stop = CollideStop::first_contact;
+                    const auto one = collide(m, m, place, first, p);
+                    ASSERT_EQ(one.size(), want.empty() ? 0u : 1u);
+                    if (!one.empty()) {
+                        EXPECT_TRUE(std::binary_search(want.begin(), want.end(), one[0]));
+                    }
+                }
+            }
+        }
+        EXPECT_GT(total, 1000u) << scene;
+    }
 }
 
 TYPED_TEST(Collide, EmptyAndSingleTriangle) {

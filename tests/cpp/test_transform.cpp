@@ -2,6 +2,7 @@
 // transformed corner.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <random>
 #include <stdexcept>
 
@@ -47,6 +48,28 @@ TEST(Transform, InverseComposeAndBoxes) {
     const auto r = Transform<float>::from_rows({1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12});
     EXPECT_EQ(r.apply_point({0, 0, 0}), (Vec3<float>{4, 8, 12}));
     EXPECT_EQ(r.apply_point({1, 0, 0}), (Vec3<float>{5, 13, 21}));
+}
+
+TEST(Transform, BoxesFarFromTheOriginBroughtBack) {
+    // Where M p and t cancel (a box far away placed next to the origin) the rounding of apply_point is that of
+    // the large terms: apply_box must still hold every placed point (corners and points inside).
+    std::mt19937 rng(9);
+    std::uniform_real_distribution<float> unit(0.0f, 1.0f);
+    std::normal_distribution<float> g;
+    for (int k = 0; k < 2000; ++k) {
+        const Vec3<float> far = normalize(Vec3<float>{g(rng), g(rng), g(rng)}) * std::pow(10.0f, 5.0f * unit(rng));
+        Transform<float> m = Transform<float>::rigid(normalize(Vec3<float>{g(rng), g(rng), g(rng)}), 6.28f * unit(rng), {0, 0, 0});
+        m.translation = -m.apply_direction(far);
+        const Vec3<float> h = Vec3<float>{unit(rng), unit(rng), unit(rng)} * std::pow(10.0f, -4.0f * unit(rng));
+        const Aabb<float> box{far - h, far + h};
+        const Aabb<float> placed = m.apply_box(box);
+        for (int c = 0; c < 16; ++c) {
+            Vec3<float> p;
+            for (std::size_t a = 0; a < 3; ++a)
+                p[a] = c < 8 ? ((c >> a) & 1 ? box.hi[a] : box.lo[a]) : box.lo[a] + (box.hi[a] - box.lo[a]) * unit(rng);
+            ASSERT_TRUE(placed.contains(m.apply_point(p))) << k << " " << c;
+        }
+    }
 }
 
 }  // namespace

@@ -44,15 +44,19 @@ struct Transform {
     [[nodiscard]] constexpr Vec3<T> column(std::size_t j) const { return {rows[0][j], rows[1][j], rows[2][j]}; }
 
     // The smallest box around the transformed box (J. Arvo, "Transforming Axis-Aligned Bounding Boxes",
-    // Graphics Gems 1990): centre and half extents map through M and |M|. Widened by a few ulps of its
-    // magnitude so that it contains every rounded transformed corner, as culling tests need. The empty
-    // box stays empty.
+    // Graphics Gems 1990): centre and half extents map through M and |M|. Widened by 8 ulps of the
+    // magnitudes that enter each coordinate, |M| |c| + |t| + |M| h (not of the result, which is small where
+    // M p and t cancel), so that it contains every point of the box as apply_point rounds it, as culling
+    // tests need. The empty box stays empty.
     [[nodiscard]] Aabb<T> apply_box(const Aabb<T>& b) const {
         if (b.is_empty()) return b;
-        const Vec3<T> c = apply_point(b.center()), h = b.extent() * T(0.5);
-        Vec3<T> r;
-        for (std::size_t i = 0; i < 3; ++i) r[i] = dot(abs(rows[i]), h);
-        const Vec3<T> pad = (abs(c) + r) * (T(8) * std::numeric_limits<T>::epsilon());
+        const Vec3<T> centre = b.center(), c = apply_point(centre), h = b.extent() * T(0.5), ac = abs(centre);
+        Vec3<T> r, size;
+        for (std::size_t i = 0; i < 3; ++i) {
+            r[i] = dot(abs(rows[i]), h);
+            size[i] = dot(abs(rows[i]), ac) + std::abs(translation[i]) + r[i];
+        }
+        const Vec3<T> pad = size * (T(8) * std::numeric_limits<T>::epsilon());
         return {c - r - pad, c + r + pad};
     }
 

@@ -26,6 +26,7 @@
 #include <span>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -34,31 +35,10 @@
 #include "boxwood/overlap.hpp"  // detail::boxes_overlap
 #include "boxwood/parallel/thread_pool.hpp"
 #include "boxwood/primitive/triangle_triangle.hpp"
+#include "boxwood/query/collide_config.hpp"
+#include "boxwood/query/collide_wide.hpp"
 
 namespace boxwood {
-
-// One intersecting pair: caller triangle ids in mesh a and mesh b (for self_collide, a < b).
-struct ContactPair {
-    std::uint32_t a = invalid_id, b = invalid_id;
-    constexpr auto operator<=>(const ContactPair&) const = default;
-};
-
-enum class CollideStop : std::uint8_t {
-    all_pairs,      // every intersecting pair, sorted by (a, b)
-    first_contact,  // stop at the first pair found: at most one pair, which one may vary with threads
-};
-enum class BoxCull : std::uint8_t { oriented, aabb };
-
-struct CollideConfig {
-    CollideStop stop = CollideStop::all_pairs;
-    // How b's node boxes are tested against a's (see above). Default aabb: on two 69k-triangle bunnies, one
-    // rotated by 0.5 rad and shifted by 0 / 0.05 / 0.2 of the diagonal, it took 0.74 / 0.73 / 0.59 of the
-    // oriented test's time (its 12 extra axes cost more per node pair than the narrow phase they save).
-    BoxCull cull = BoxCull::aabb;
-    // Node pairs the top of the traversal is split into for the pool, per pool thread (default 16; unit:
-    // pairs). Ignored without a pool.
-    std::size_t task_pairs_per_thread = 16;
-};
 
 namespace detail {
 
@@ -326,6 +306,9 @@ template <class T>
                                                const Transform<T>& b_to_a = Transform<T>::identity(),
                                                const CollideConfig& config = {}, ThreadPool* pool = nullptr) {
     detail::check_placement(b_to_a, "collide");
+    if constexpr (std::is_same_v<T, float>)
+        if (config.wide && config.cull == BoxCull::aabb && !a.wide.empty() && !b.wide.empty())
+            return detail::collide_wide(a.wide, b.wide, a.bvh.nodes[0].bounds(), b.bvh.nodes[0].bounds(), b_to_a, config, pool);
     return detail::CollideTraversal<T>(a, b, b_to_a, config, false, {}).run(pool);
 }
 
