@@ -6,6 +6,7 @@
 
 #include <array>
 #include <cmath>
+#include <limits>
 #include <random>
 #include <type_traits>
 #include <utility>
@@ -254,6 +255,51 @@ TYPED_TEST(TriangleTriangle, DistanceHandMade) {
     EXPECT_NEAR(double(triangle_distance(a, Tri{{5, 0, 0}, {6, 0, 0}, {5, 1, 0}}).distance_squared), 1.0, 1e-6);
     // Both points: distance between the points.
     EXPECT_EQ(triangle_distance(Tri{{1, 2, 3}, {1, 2, 3}, {1, 2, 3}}, Tri{{1, 2, 5}, {1, 2, 5}, {1, 2, 5}}).distance_squared, T(4));
+}
+
+TYPED_TEST(TriangleTriangle, PlaneSeparationBoundsTheDistance) {
+    // plane_separation_squared is a lower bound of triangle_distance (mesh_distance prunes with it): on random
+    // pairs, on nearly parallel pairs across small gaps (where it is nearly the distance), far from the origin,
+    // and with degenerate triangles; and it is not trivially 0.
+    using T = TypeParam;
+    std::mt19937 rng(12);
+    std::uniform_real_distribution<T> u(T(-1), T(1));
+    std::normal_distribution<T> g;
+    int tight = 0;
+    for (int k = 0; k < 10000; ++k) {
+        const T reach = std::pow(T(10), T(k % 5));  // 1 to 10^4 from the origin
+        const Vec3<T> at = Vec3<T>{u(rng), u(rng), u(rng)} * reach;
+        auto p = [&](const Vec3<T>& o) { return o + Vec3<T>{u(rng), u(rng), u(rng)}; };
+        Triangle<T> a{p(at), p(at), p(at)}, b;
+        if (k % 2 == 0) {
+            // b: a copy of a moved along a's normal by a small gap and jittered.
+            const Vec3<T> n = normalize(cross(a.p1 - a.p0, a.p2 - a.p0));
+            const T gap = std::pow(T(10), T(-4) * std::abs(u(rng))) * T(0.1);
+            auto jitter = [&](const Vec3<T>& v) { return v + n * gap + Vec3<T>{g(rng), g(rng), g(rng)} * (gap * T(0.01)); };
+            b = {jitter(a.p0), jitter(a.p1), jitter(a.p2)};
+        } else {
+            const Vec3<T> shift{u(rng) * T(2), u(rng), u(rng)};
+            b = {p(at + shift), p(at + shift), p(at + shift)};
+        }
+        if (k % 17 == 0) b.p2 = b.p1;  // zero-area
+        if (k % 19 == 0) a = Triangle<T>{a.p0, a.p0, a.p1};
+        const T bound = plane_separation_squared(a, b);
+        const T d2 = triangle_distance(a, b).distance_squared;
+        const double exact = brute_distance(a, b);
+        ASSERT_GE(bound, T(0)) << k;
+        ASSERT_LE(double(bound), exact * exact) << k << " at " << reach;
+        // triangle_distance rounds its closest points to T, so its figure may be lower by that rounding.
+        const double rounding = 4.0 * double(std::numeric_limits<T>::epsilon()) * (double(reach) + 4.0);
+        ASSERT_LE(std::sqrt(double(bound)), std::sqrt(double(d2)) + rounding) << k << " at " << reach;
+        if (k % 2 == 0 && bound >= d2 * T(0.9)) ++tight;
+    }
+    EXPECT_GT(tight, 2500);  // of the 5000 near-parallel pairs
+    // Parallel, 2 apart, overlapping in projection: the bound is the distance (less its rounding allowance).
+    const Triangle<T> a{{0, 0, 0}, {4, 0, 0}, {0, 4, 0}}, above{{1, 1, 2}, {2, 1, 2}, {1, 2, 2}};
+    EXPECT_NEAR(double(plane_separation_squared(a, above)), 4.0, 1e-5);
+    EXPECT_NEAR(double(plane_separation_squared(above, a)), 4.0, 1e-5);
+    // Crossing planes, or one triangle cutting the other's plane: 0.
+    EXPECT_EQ(plane_separation_squared(a, Triangle<T>{{1, 1, -1}, {2, 1, 1}, {1, 2, 1}}), T(0));
 }
 
 }  // namespace

@@ -289,4 +289,42 @@ template <class T>
     return {T(best), narrow(best_a), narrow(best_b)};
 }
 
+// A lower bound of triangle_distance(a, b).distance_squared from the triangles' planes: where b lies strictly on
+// one side of a's plane, no point of b is nearer to a than b's nearest vertex is to that plane (and the same
+// with a and b swapped); the larger of the two, 0 where neither plane separates them or a triangle has no
+// plane. Between surfaces facing each other across a small gap (meshes that nearly touch) it rejects most of
+// the triangle pairs their boxes cannot, at a tenth of triangle_distance's cost (two cross products and six
+// dot products, in double for float input).
+//
+// Rounding: each signed vertex-plane value s = n . (v - o) is moved toward 0 by 64 ulps of |e1| |e2| |v - o|
+// (maxima of components; with n's own error and the differences', at most about 54), |n| is enlarged by as
+// much, and the square is shrunk by 2^-20 relative, so the bound stays below the exact distance squared.
+// (triangle_distance rounds its closest points to T, so its figure may be lower than the exact one by that
+// rounding, as it may be lower than a box bound.)
+template <class T>
+[[nodiscard]] inline T plane_separation_squared(const Triangle<T>& a, const Triangle<T>& b) {
+    using E = detail::edge_type<T>;
+    constexpr E u = std::numeric_limits<E>::epsilon() / E(2);
+    auto widen = [](const Vec3<T>& x) { return Vec3<E>{E(x.x), E(x.y), E(x.z)}; };
+    auto largest = [](const Vec3<E>& v) { return std::max({std::abs(v.x), std::abs(v.y), std::abs(v.z)}); };
+    auto side = [&](const Triangle<T>& x, const Triangle<T>& y) -> E {
+        const Vec3<E> o = widen(x.p0), e1 = widen(x.p1) - o, e2 = widen(x.p2) - o;
+        const Vec3<E> n = cross(e1, e2);
+        const E scale = largest(e1) * largest(e2) * (E(64) * u);
+        const E len = std::sqrt(dot(n, n)) + scale;
+        if (!(len > scale * E(2))) return E(0);  // no plane to speak of
+        const Vec3<E> d[3] = {widen(y.p0) - o, widen(y.p1) - o, widen(y.p2) - o};
+        E above = std::numeric_limits<E>::infinity(), below = std::numeric_limits<E>::infinity();
+        for (const Vec3<E>& v : d) {
+            const E s = dot(n, v), err = scale * largest(v);
+            above = std::min(above, s - err);   // > 0 for all: strictly above, by at least this
+            below = std::min(below, -s - err);  // > 0 for all: strictly below
+        }
+        const E gap = std::max(above, below);
+        return gap > E(0) ? gap / len : E(0);
+    };
+    const E gap = std::max(side(a, b), side(b, a));
+    return T(gap * gap * (E(1) - E(0x1p-20)));
+}
+
 }  // namespace boxwood

@@ -22,7 +22,9 @@
 //    node has been opened (refine), and queued pairs are bounded again when popped.
 // Both boxes of a pair are in one orthonormal frame, so their distance bounds the distance of what they
 // hold for any invertible affine `b_to_a` (rounding covered by a per-mesh pad); the larger of the two
-// bounds is kept. The triangles of a leaf pair are screened the same way before the exact test. Where the
+// bounds is kept. The triangles of a leaf pair are screened the same way before the exact test, and then by
+// the distance of each one's vertices to the other's plane (plane_separation_squared), which settles most
+// pairs of nearly touching surfaces that their boxes cannot. Where the
 // boxes in a's frame overlap (bound 0), or the nodes are large next to the best distance, the view frame
 // is skipped: it rarely helps there and costs more than it saves when the meshes touch.
 //
@@ -446,6 +448,7 @@ private:
                 if (view && prune(box_box_distance_squared(task.view_tri_a[i - na.index], task.view_tri_b[j - nb.index]) *
                                   view_shrink))
                     continue;
+                if (prune(plane_separation_squared(ta, tb))) continue;
                 const TriangleDistance<T> d = triangle_distance(ta, tb);
                 if (offer(d, a_.bvh.prim_ids[i], b_.bvh.prim_ids[j])) turn_to = d.point_b - d.point_a;
             }
