@@ -370,6 +370,33 @@ TYPED_TEST(Collide, SelfCollisionMatchesBruteForce) {
     EXPECT_THROW((void)self_collide<T>(mesh, std::span(spheres.faces).first(3)), std::invalid_argument);
 }
 
+TEST(CollideWide, SelfCollisionOfADragonCropMatchesBruteForce) {
+    // The dragon's scan has vertices duplicated at the same positions, so its self-collision (by index) has many
+    // touching pairs of non-adjacent triangles, decided within rounding: every walk must get the brute force's
+    // answer for each (the exact test compiled once, not inlined where GCC may fuse differently: inlined, this
+    // test failed on both wide kernels).
+    const auto dragon = load_shared("dragon");
+    if (!dragon) GTEST_SKIP() << "dragon.ply not found";
+    const auto all = dragon->triangles();
+    const Vec3<float> c{0.035f, 0.06f, -0.0005f};
+    IndexedMesh crop;  // faces only (brute_self reads them for adjacency)
+    std::vector<Triangle<float>> tris;
+    for (std::size_t i = 0; i < all.size(); ++i) {
+        const Vec3<float> m = (all[i].p0 + all[i].p1 + all[i].p2) * (1.0f / 3.0f);
+        if (std::abs(m.x - c.x) < 0.004f && std::abs(m.y - c.y) < 0.004f && std::abs(m.z - c.z) < 0.004f)
+            tris.push_back(all[i]), crop.faces.push_back(dragon->faces[i]);
+    }
+    ASSERT_GT(tris.size(), 1000u);
+    const auto want = brute_self(tris, &crop);
+    EXPECT_GT(want.size(), 500u);
+    const MeshBvh<float> mesh = build_mesh_bvh<float>(tris);
+    ThreadPool pool(3);
+    for (const CollideConfig& config : walk_variants<float>())
+        for (ThreadPool* p : {static_cast<ThreadPool*>(nullptr), &pool})
+            EXPECT_EQ(self_collide<float>(mesh, crop.faces, config, p), want)
+                << "cull " << int(config.cull) << ", wide " << config.wide << ", isa " << name(config.isa);
+}
+
 TEST(CollideThreads, ConcurrentQueriesAgree) {
     const auto a = make_sphere(4, {0, 0, 0}, 1).triangles(), b = make_sphere(4, {0.5f, 0, 0}, 1).triangles();
     const MeshBvh<float> ma = build_mesh_bvh<float>(a), mb = build_mesh_bvh<float>(b);

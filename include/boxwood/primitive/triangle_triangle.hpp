@@ -228,8 +228,12 @@ inline bool edges_meet_triangle(const WideTriangle<E>& a, const E (&side)[3], co
     return false;
 }
 
+// Never inlined: one compiled body for every caller, so that collide's walks, mesh_distance and a brute force
+// get the same answer for the same pair. (Inlined, GCC may fuse a product and a sum into one fma at one call
+// site and not at another, and near a touching configuration that flips the answer: the dragon's self-collision
+// differed by four pairs between two programs.)
 template <class E>
-inline bool wide_triangles_meet(const WideTriangle<E>& a, const WideTriangle<E>& b, Vec3<E>* witness) {
+[[gnu::noinline]] inline bool wide_triangles_meet(const WideTriangle<E>& a, const WideTriangle<E>& b, Vec3<E>* witness) {
     if (a.degenerate && b.degenerate) {
         for (int i = 0; i < 3; ++i)
             for (int j = 0; j < 3; ++j)

@@ -257,7 +257,10 @@ private:
                 const Triangle<T>& tb = tbs[j - nb.index];
                 if (!boxes_overlap(box_a, tb.bounds())) continue;
                 if (self_ && (a_.bvh.prim_ids[i] == b_.bvh.prim_ids[j] || adjacent(i, j))) continue;
-                if (!triangles_intersect(ta, tb)) continue;
+                // A self pair is tested with the smaller id's triangle first, whichever node it came from (the
+                // brute force's order: near touching, rounding may decide differently with the two swapped).
+                const bool swapped = self_ && b_.bvh.prim_ids[j] < a_.bvh.prim_ids[i];
+                if (!(swapped ? triangles_intersect(tb, ta) : triangles_intersect(ta, tb))) continue;
                 std::uint32_t ida = a_.bvh.prim_ids[i], idb = b_.bvh.prim_ids[j];
                 if (self_ && idb < ida) std::swap(ida, idb);
                 out.push_back({ida, idb});
@@ -335,6 +338,11 @@ template <class T>
                                                     const CollideConfig& config = {}, ThreadPool* pool = nullptr) {
     if (!faces.empty() && faces.size() != mesh.triangles.size())
         throw std::invalid_argument("self_collide: faces must be empty or hold one entry per triangle");
+    if constexpr (std::is_same_v<T, float>)
+        if (config.wide && config.cull == BoxCull::aabb && !mesh.wide.empty()) {
+            const Aabb<float> root = mesh.bvh.nodes[0].bounds();
+            return detail::collide_wide(mesh.wide, mesh.wide, root, root, Transform<float>::identity(), config, pool, true, faces);
+        }
     return detail::CollideTraversal<T>(mesh, mesh, Transform<T>::identity(), config, true, faces).run(pool);
 }
 

@@ -30,8 +30,9 @@ struct CollideConfig {
     // Node pairs the top of the traversal is split into for the pool, per pool thread (default 16; unit:
     // pairs). Ignored without a pool.
     std::size_t task_pairs_per_thread = 16;
-    // collide of two float meshes that both carry the 8-wide form (MeshBvh::wide) walks those trees
-    // (query/collide_wide.hpp) when the cull is aabb; false keeps the binary trees. The pairs are the same.
+    // collide of two float meshes that both carry the 8-wide form (MeshBvh::wide), and self_collide of one,
+    // walk those trees (query/collide_wide.hpp) when the cull is aabb; false keeps the binary trees. The pairs
+    // are the same.
     bool wide = true;
     // The wide walk's kernel family (tests and benchmarks force one; best: the widest the CPU runs).
     Isa isa = Isa::best;

@@ -17,12 +17,14 @@
 // Kernels: AVX2 (eight floats per row in a ymm register; AVX-512 machines run it too) and portable scalar,
 // chosen at run time (CollideConfig::isa).
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <span>
 #include <vector>
 
 #include "boxwood/math/transform.hpp"
@@ -78,14 +80,22 @@ inline void place_box(const WideCollideFrame& f, const float lo[3], const float 
 [[nodiscard]] inline Aabb<float> aabb6(const float* b) { return {{b[0], b[1], b[2]}, {b[3], b[4], b[5]}}; }
 
 // The narrow phase of a leaf pair (see the header comment). Not a kernel: compiled for the caller's target.
+//
+// Self-collision (a and b the same tree, `self`): pairs of distinct triangles, each reported once as (smaller id,
+// larger id), skipping two references to one triangle and adjacent triangles, as self_collide's binary walk:
+// sharing a vertex index in `faces` when it is given, else an exactly equal vertex position. Each pair is
+// tested with the smaller id's triangle first, the order of the brute force it is checked against.
 class WideCollideLeaves {
 public:
     WideCollideLeaves(const WideMeshBvh<WideNode<8>>& a, const WideMeshBvh<WideNode<8>>& b, const Transform<float>& m,
-                      bool first_only, std::atomic<bool>& stop)
-        : a_(a), b_(b), m_(m), identity_(m.is_identity()), first_only_(first_only), stop_(stop) {}
+                      bool first_only, std::atomic<bool>& stop, bool self = false,
+                      std::span<const std::array<std::int64_t, 3>> faces = {})
+        : a_(a), b_(b), m_(m), identity_(m.is_identity()), first_only_(first_only), self_(self), faces_(faces),
+          stop_(stop) {}
 
     // Appends the pair's intersecting triangle pairs to out; true to stop (first contact found).
     [[gnu::noinline]] bool leaf_pair(const WideCollidePair& p, std::vector<ContactPair>& out) const {
+        if (self_) return self_leaf_pair(p, out);
         constexpr std::size_t most = wide::max_leaf_count * TriangleBlock::lanes;
         Triangle<float> tb[most];
         Aabb<float> boxes_b[most];
@@ -126,10 +136,64 @@ public:
     }
 
 private:
+    // Whether two triangles (caller ids ia, ib) count as neighbours: see the class comment.
+    [[nodiscard]] bool adjacent(std::uint32_t ia, const Triangle<float>& ta, std::uint32_t ib, const Triangle<float>& tb) const {
+        if (!faces_.empty()) {
+            const auto& fa = faces_[ia];
+            const auto& fb = faces_[ib];
+            for (std::int64_t x : fa)
+                if (x == fb[0] || x == fb[1] || x == fb[2]) return true;
+            return false;
+        }
+        for (const Vec3<float>& x : {ta.p0, ta.p1, ta.p2})
+            if (x == tb.p0 || x == tb.p1 || x == tb.p2) return true;
+        return false;
+    }
+    // A leaf word's triangles, ids and boxes; returns their count.
+    std::size_t gather(const WideMeshBvh<WideNode<8>>& tree, std::uint32_t word, Triangle<float>* tris, Aabb<float>* boxes,
+                       std::uint32_t* ids) const {
+        std::size_t n = 0;
+        const TriangleBlock* blocks = tree.blocks.data() + wide::leaf_first(word);
+        for (std::uint32_t k = 0; k < wide::leaf_count(word); ++k)
+            for (std::size_t l = 0; l < TriangleBlock::lanes; ++l) {
+                if (blocks[k].prim[l] == invalid_id) continue;
+                tris[n] = blocks[k].triangle(l), boxes[n] = tris[n].bounds(), ids[n] = blocks[k].prim[l];
+                ++n;
+            }
+        return n;
+    }
+    bool self_leaf_pair(const WideCollidePair& p, std::vector<ContactPair>& out) const {
+        constexpr std::size_t most = wide::max_leaf_count * TriangleBlock::lanes;
+        Triangle<float> ta[most], tb[most];
+        Aabb<float> boxes_a[most], boxes_b[most];
+        std::uint32_t ids_a[most], ids_b[most];
+        const bool same = p.a == p.b;
+        const std::size_t na = gather(a_, p.a, ta, boxes_a, ids_a);
+        const std::size_t nb = same ? na : gather(a_, p.b, tb, boxes_b, ids_b);
+        const Triangle<float>* other = same ? ta : tb;
+        const Aabb<float>* other_boxes = same ? boxes_a : boxes_b;
+        const std::uint32_t* other_ids = same ? ids_a : ids_b;
+        for (std::size_t i = 0; i < na; ++i)
+            for (std::size_t j = same ? i + 1 : 0; j < nb; ++j) {
+                if (!boxes_overlap(boxes_a[i], other_boxes[j]) || ids_a[i] == other_ids[j]) continue;
+                if (adjacent(ids_a[i], ta[i], other_ids[j], other[j])) continue;
+                // The smaller id's triangle first, as the binary walk and the brute force test them.
+                const bool swapped = other_ids[j] < ids_a[i];
+                if (!(swapped ? triangles_intersect(other[j], ta[i]) : triangles_intersect(ta[i], other[j]))) continue;
+                out.push_back({std::min(ids_a[i], other_ids[j]), std::max(ids_a[i], other_ids[j])});
+                if (first_only_) {
+                    stop_.store(true, std::memory_order_relaxed);
+                    return true;
+                }
+            }
+        return false;
+    }
+
     const WideMeshBvh<WideNode<8>>& a_;
     const WideMeshBvh<WideNode<8>>& b_;
     Transform<float> m_;
-    bool identity_, first_only_;
+    bool identity_, first_only_, self_;
+    std::span<const std::array<std::int64_t, 3>> faces_;
     std::atomic<bool>& stop_;
 };
 
@@ -141,6 +205,7 @@ struct WideCollideInputs {
     const WideCollideLeaves* leaves;
     bool first_only;
     const std::atomic<bool>* stop;
+    bool self;  // a and b are one tree (identity frame): a pair of one node stands for its pairs of distinct children
 };
 
 // first_contact's order among a pair's surviving children (pushed in this order, so the last is opened
@@ -268,18 +333,20 @@ BOXWOOD_TARGET_AVX2 inline unsigned placed_children(const WideNode<8>& node, con
 #endif
 
 // The pairs of collide(a, b, b_to_a, config) from the two meshes' wide forms, whose roots' boxes are root_a
-// and root_b (the binary trees' root boxes: at hand, where the wide roots' would take two unions).
+// and root_b (the binary trees' root boxes: at hand, where the wide roots' would take two unions); with `self`
+// (a and b one tree, b_to_a the identity), those of self_collide(a, faces, config).
 [[nodiscard]] inline std::vector<ContactPair> collide_wide(const WideMeshBvh<WideNode<8>>& a,
                                                            const WideMeshBvh<WideNode<8>>& b, const Aabb<float>& root_a,
                                                            const Aabb<float>& root_b, const Transform<float>& b_to_a,
-                                                           const CollideConfig& config, ThreadPool* pool) {
+                                                           const CollideConfig& config, ThreadPool* pool, bool self = false,
+                                                           std::span<const std::array<std::int64_t, 3>> faces = {}) {
     std::vector<ContactPair> out;
     if (a.empty() || b.empty()) return out;
     const bool first_only = config.stop == CollideStop::first_contact;
     std::atomic<bool> stop{false};
     const WideCollideFrame frame(b_to_a);
-    const WideCollideLeaves leaves(a, b, b_to_a, first_only, stop);
-    const WideCollideInputs in{a.nodes.data(), b.nodes.data(), &frame, &leaves, first_only, &stop};
+    const WideCollideLeaves leaves(a, b, b_to_a, first_only, stop, self, faces);
+    const WideCollideInputs in{a.nodes.data(), b.nodes.data(), &frame, &leaves, first_only, &stop, self};
     WideCollidePair root{0, 0, {}, {}};
     const Aabb<float>&ra = root_a, &rb = root_b;
     for (std::size_t k = 0; k < 3; ++k) root.box_a[k] = ra.lo[k], root.box_a[k + 3] = ra.hi[k];

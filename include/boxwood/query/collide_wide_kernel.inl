@@ -3,12 +3,34 @@
 // No include guard: meant to be included several times.
 
 // Pushes (in the order first_contact wants, see order_for_contact) the surviving child pairs of p, which is
-// not two leaves: of a's node when it is inner and b's is a leaf or smaller, else of b's node.
+// not two leaves: of a's node when it is inner and b's is a leaf or smaller, else of b's node; for a node of
+// a self-collision against itself, its children's pairs.
 template <class Push>
 BOXWOOD_COLLIDE_TARGET inline void expand(const WideCollideInputs& in, const Frame& frame, const WideCollidePair& p,
                                           Push&& push) {
     WideCollidePair kids[8];
     int n = 0;
+    if (in.self && p.a == p.b) {
+        // One inner node of the tree against itself: each child against itself, and each pair of distinct
+        // children whose boxes overlap once (pushed as they come: up to 36 pairs).
+        const WideNode<8>& node = in.a[p.a];
+        const unsigned valid = valid_lanes(node);
+        for (unsigned m = valid; m; m &= m - 1) {
+            const unsigned k = unsigned(__builtin_ctz(m));
+            WideCollidePair c;
+            c.a = c.b = node.child[k];
+            for (int r = 0; r < 6; ++r) c.box_a[r] = c.box_b[r] = node.bounds[r][k];
+            push(c);
+            for (unsigned o = overlap_children(node, c.box_a) & ((1u << k) - 1u); o; o &= o - 1) {
+                const unsigned j = unsigned(__builtin_ctz(o));
+                WideCollidePair d = c;
+                d.a = node.child[j];
+                for (int r = 0; r < 6; ++r) d.box_a[r] = node.bounds[r][j];
+                push(d);
+            }
+        }
+        return;
+    }
     if (!wide::is_leaf(p.a) && (wide::is_leaf(p.b) || half_area6(p.box_a) >= half_area6(p.box_b))) {
         const WideNode<8>& node = in.a[p.a];
         for (unsigned m = overlap_children(node, p.box_b); m; m &= m - 1) {
