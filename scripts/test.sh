@@ -24,10 +24,11 @@ cmake -S . -B build/tsan -G Ninja "${SAN_FLAGS[@]}" -DBOXWOOD_SANITIZE=thread >/
 # parallel radix sort (its split into buckets sorted by separate threads) that every other builder's tasks are
 # made of, the batch entry points every query shares (closest point), the pooled mesh distance (tasks sharing
 # one best distance) and the winding data's parallel build, and each structure that is queried or updated from
-# several threads (scene, refit, update policy, dynamic tree, wide traversal, packets, sorted batches).
+# several threads (scene, refit, update policy, dynamic tree, wide traversal, packets, sorted batches, collide's
+# pooled walks).
 cmake --build build/tsan -j "$JOBS" --target test_thread_pool test_binned_sah test_lbvh test_ploc test_morton_sort \
     test_scene test_refit test_vertex_refit test_dynamic_tree test_update_policy test_wide_traverse test_closest_point test_packet \
-    test_ray_order test_mesh_distance test_winding
+    test_ray_order test_mesh_distance test_winding test_collide
 TSAN_REGEX="ThreadPool|Parallel|BinnedSah\\.|RadixSort|Scene\\.BatchEqualsSingleAcrossThreads|RefitThreads\\."
 TSAN_REGEX+="|VertexRefit\\.EqualsRefitFromTriangles|VertexRefit\\.MapFromThreadsEqualsTheSerialMap|DynamicTreeThreads\\."
 TSAN_REGEX+="|UpdatePolicy\\.PartialRebuildBytesDoNotDependOnThreads|Refit\\.CompressedNodesAreQuantizedAgainFromTheMovedBoxes"
@@ -36,6 +37,7 @@ TSAN_REGEX+="|PacketTest\\.BatchesGiveTheSameResultsWithPacketsOnAndOff|PacketTe
 TSAN_REGEX+="|RayOrder\\.Sort"
 TSAN_REGEX+="|MeshDistanceThreads\\.|MeshDistanceTest\\.(SpheresAtOffsetsMatchBruteForce|FarApartTiesPickSmallestPair)"
 TSAN_REGEX+="|WindingTest\\.BatchThreadsAndValidation"
+TSAN_REGEX+="|CollideThreads\\.|CollideWide\\.EqualsTheBinaryWalkOnSharedMeshes"
 TSAN_OPTIONS=halt_on_error=1 ctest --test-dir build/tsan --output-on-failure -j "$JOBS" --no-tests=error -R "$TSAN_REGEX"
 
 echo "== Python tests (at ${SECONDS}s)"
