@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "../tests/cpp/scenes.hpp"
+#include "timing.hpp"
 #include "boxwood/mesh_bvh.hpp"
 #include "boxwood/query/collide.hpp"
 #include "boxwood/query/distance.hpp"
@@ -25,18 +26,6 @@
 using namespace boxwood;
 
 namespace {
-
-template <class F>
-double median_us(F&& f, int reps) {
-    std::vector<double> t;
-    for (int i = 0; i < reps; ++i) {
-        const auto t0 = std::chrono::steady_clock::now();
-        f();
-        t.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() * 1e6);
-    }
-    std::sort(t.begin(), t.end());
-    return t[t.size() / 2];
-}
 
 // bench/query_peers.py's copy_placement, in double then rounded.
 Transform<float> placement(const Aabb<float>& box, double shift) {
