@@ -331,4 +331,15 @@ template <class T>
     return T(gap * gap * (E(1) - E(0x1p-20)));
 }
 
+namespace detail {
+// Whether one of the triangles lies strictly on one side of the other's plane by more than rounding
+// (plane_separation_squared > 0): then they do not meet, and triangles_intersect, whose first step is that
+// plane-side test in exact-sign predicates, says so too. A few dot products in plain double: the narrow
+// phases ask it first, since most pairs whose boxes overlap are settled by it.
+template <class T>
+[[nodiscard]] inline bool separated(const Triangle<T>& a, const Triangle<T>& b) {
+    return plane_separation_squared(a, b) > T(0);
+}
+}  // namespace detail
+
 }  // namespace boxwood

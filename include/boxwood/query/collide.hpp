@@ -260,7 +260,7 @@ private:
                 // A self pair is tested with the smaller id's triangle first, whichever node it came from (the
                 // brute force's order: near touching, rounding may decide differently with the two swapped).
                 const bool swapped = self_ && b_.bvh.prim_ids[j] < a_.bvh.prim_ids[i];
-                if (!(swapped ? triangles_intersect(tb, ta) : triangles_intersect(ta, tb))) continue;
+                if (separated(ta, tb) || !(swapped ? triangles_intersect(tb, ta) : triangles_intersect(ta, tb))) continue;
                 std::uint32_t ida = a_.bvh.prim_ids[i], idb = b_.bvh.prim_ids[j];
                 if (self_ && idb < ida) std::swap(ida, idb);
                 out.push_back({ida, idb});

@@ -124,7 +124,7 @@ public:
                 const Aabb<float> box = ta.bounds();
                 if (!boxes_overlap(box, leaf_b)) continue;
                 for (std::size_t j = 0; j < n; ++j) {
-                    if (!boxes_overlap(box, boxes_b[j]) || !triangles_intersect(ta, tb[j])) continue;
+                    if (!boxes_overlap(box, boxes_b[j]) || separated(ta, tb[j]) || !triangles_intersect(ta, tb[j])) continue;
                     out.push_back({id, ids_b[j]});
                     if (first_only_) {
                         stop_.store(true, std::memory_order_relaxed);
@@ -176,7 +176,7 @@ private:
         for (std::size_t i = 0; i < na; ++i)
             for (std::size_t j = same ? i + 1 : 0; j < nb; ++j) {
                 if (!boxes_overlap(boxes_a[i], other_boxes[j]) || ids_a[i] == other_ids[j]) continue;
-                if (adjacent(ids_a[i], ta[i], other_ids[j], other[j])) continue;
+                if (adjacent(ids_a[i], ta[i], other_ids[j], other[j]) || separated(ta[i], other[j])) continue;
                 // The smaller id's triangle first, as the binary walk and the brute force test them.
                 const bool swapped = other_ids[j] < ids_a[i];
                 if (!(swapped ? triangles_intersect(other[j], ta[i]) : triangles_intersect(ta[i], other[j]))) continue;
