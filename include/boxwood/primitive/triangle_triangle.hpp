@@ -293,6 +293,34 @@ template <class T>
     return {T(best), narrow(best_a), narrow(best_b)};
 }
 
+namespace detail {
+// How far y lies strictly on one side of x's plane, rounding allowed for (see plane_separation_squared), as the
+// signed vertex value n . (v - o) less its allowance, 0 where it does not (or x has no plane to speak of);
+// divided by |n| (the distance) when Distance, else left as it is (only its sign is wanted).
+template <bool Distance, class T>
+[[nodiscard]] inline edge_type<T> plane_gap(const Triangle<T>& x, const Triangle<T>& y) {
+    using E = edge_type<T>;
+    constexpr E u = std::numeric_limits<E>::epsilon() / E(2);
+    auto widen = [](const Vec3<T>& p) { return Vec3<E>{E(p.x), E(p.y), E(p.z)}; };
+    auto largest = [](const Vec3<E>& v) { return std::max({std::abs(v.x), std::abs(v.y), std::abs(v.z)}); };
+    const Vec3<E> o = widen(x.p0), e1 = widen(x.p1) - o, e2 = widen(x.p2) - o;
+    const Vec3<E> n = cross(e1, e2);
+    const E scale = largest(e1) * largest(e2) * (E(64) * u), n2 = dot(n, n);
+    if (!(n2 > scale * scale)) return E(0);  // no plane to speak of
+    const Vec3<E> d[3] = {widen(y.p0) - o, widen(y.p1) - o, widen(y.p2) - o};
+    E above = std::numeric_limits<E>::infinity(), below = std::numeric_limits<E>::infinity();
+    for (const Vec3<E>& v : d) {
+        const E s = dot(n, v), err = scale * largest(v);
+        above = std::min(above, s - err);   // > 0 for all: strictly above, by at least this
+        below = std::min(below, -s - err);  // > 0 for all: strictly below
+    }
+    const E gap = std::max(above, below);
+    if (!(gap > E(0))) return E(0);
+    if constexpr (Distance) return gap / (std::sqrt(n2) + scale);
+    return gap;
+}
+}  // namespace detail
+
 // A lower bound of triangle_distance(a, b).distance_squared from the triangles' planes: where b lies strictly on
 // one side of a's plane, no point of b is nearer to a than b's nearest vertex is to that plane (and the same
 // with a and b swapped); the larger of the two, 0 where neither plane separates them or a triangle has no
@@ -308,37 +336,18 @@ template <class T>
 template <class T>
 [[nodiscard]] inline T plane_separation_squared(const Triangle<T>& a, const Triangle<T>& b) {
     using E = detail::edge_type<T>;
-    constexpr E u = std::numeric_limits<E>::epsilon() / E(2);
-    auto widen = [](const Vec3<T>& x) { return Vec3<E>{E(x.x), E(x.y), E(x.z)}; };
-    auto largest = [](const Vec3<E>& v) { return std::max({std::abs(v.x), std::abs(v.y), std::abs(v.z)}); };
-    auto side = [&](const Triangle<T>& x, const Triangle<T>& y) -> E {
-        const Vec3<E> o = widen(x.p0), e1 = widen(x.p1) - o, e2 = widen(x.p2) - o;
-        const Vec3<E> n = cross(e1, e2);
-        const E scale = largest(e1) * largest(e2) * (E(64) * u);
-        const E len = std::sqrt(dot(n, n)) + scale;
-        if (!(len > scale * E(2))) return E(0);  // no plane to speak of
-        const Vec3<E> d[3] = {widen(y.p0) - o, widen(y.p1) - o, widen(y.p2) - o};
-        E above = std::numeric_limits<E>::infinity(), below = std::numeric_limits<E>::infinity();
-        for (const Vec3<E>& v : d) {
-            const E s = dot(n, v), err = scale * largest(v);
-            above = std::min(above, s - err);   // > 0 for all: strictly above, by at least this
-            below = std::min(below, -s - err);  // > 0 for all: strictly below
-        }
-        const E gap = std::max(above, below);
-        return gap > E(0) ? gap / len : E(0);
-    };
-    const E gap = std::max(side(a, b), side(b, a));
+    const E gap = std::max(detail::plane_gap<true>(a, b), detail::plane_gap<true>(b, a));
     return T(gap * gap * (E(1) - E(0x1p-20)));
 }
 
 namespace detail {
 // Whether one of the triangles lies strictly on one side of the other's plane by more than rounding
-// (plane_separation_squared > 0): then they do not meet, and triangles_intersect, whose first step is that
-// plane-side test in exact-sign predicates, says so too. A few dot products in plain double: the narrow
-// phases ask it first, since most pairs whose boxes overlap are settled by it.
+// (plane_separation_squared > 0, without its square roots and divisions): then they do not meet, and
+// triangles_intersect, whose first step is that plane-side test in exact-sign predicates, says so too. The
+// narrow phases ask it first, since most pairs whose boxes overlap are settled by it.
 template <class T>
 [[nodiscard]] inline bool separated(const Triangle<T>& a, const Triangle<T>& b) {
-    return plane_separation_squared(a, b) > T(0);
+    return plane_gap<false>(a, b) > 0 || plane_gap<false>(b, a) > 0;
 }
 }  // namespace detail
 

@@ -100,20 +100,9 @@ public:
         Triangle<float> tb[most];
         Aabb<float> boxes_b[most];
         std::uint32_t ids_b[most];
-        std::size_t n = 0;
         const Aabb<float> leaf_a = aabb6(p.box_a), leaf_b = aabb6(p.box_b);
         // b's triangles in a's frame, those whose boxes miss a's leaf box dropped (they miss all its triangles').
-        const TriangleBlock* blocks_b = b_.blocks.data() + wide::leaf_first(p.b);
-        for (std::uint32_t k = 0; k < wide::leaf_count(p.b); ++k)
-            for (std::size_t l = 0; l < TriangleBlock::lanes; ++l) {
-                if (blocks_b[k].prim[l] == invalid_id) continue;
-                Triangle<float> t = blocks_b[k].triangle(l);
-                if (!identity_) t = {m_.apply_point(t.p0), m_.apply_point(t.p1), m_.apply_point(t.p2)};
-                const Aabb<float> box = t.bounds();
-                if (!boxes_overlap(box, leaf_a)) continue;
-                tb[n] = t, boxes_b[n] = box, ids_b[n] = blocks_b[k].prim[l];
-                ++n;
-            }
+        const std::size_t n = gather(b_, p.b, !identity_, leaf_a, tb, boxes_b, ids_b);
         if (n == 0) return false;
         const TriangleBlock* blocks_a = a_.blocks.data() + wide::leaf_first(p.a);
         for (std::uint32_t k = 0; k < wide::leaf_count(p.a); ++k)
@@ -149,15 +138,20 @@ private:
             if (x == tb.p0 || x == tb.p1 || x == tb.p2) return true;
         return false;
     }
-    // A leaf word's triangles, ids and boxes; returns their count.
-    std::size_t gather(const WideMeshBvh<WideNode<8>>& tree, std::uint32_t word, Triangle<float>* tris, Aabb<float>* boxes,
-                       std::uint32_t* ids) const {
+    // A leaf word's triangles (placed by m_ when `place`), their boxes and ids, those whose box meets `within`;
+    // returns their count.
+    std::size_t gather(const WideMeshBvh<WideNode<8>>& tree, std::uint32_t word, bool place, const Aabb<float>& within,
+                       Triangle<float>* tris, Aabb<float>* boxes, std::uint32_t* ids) const {
         std::size_t n = 0;
         const TriangleBlock* blocks = tree.blocks.data() + wide::leaf_first(word);
         for (std::uint32_t k = 0; k < wide::leaf_count(word); ++k)
             for (std::size_t l = 0; l < TriangleBlock::lanes; ++l) {
                 if (blocks[k].prim[l] == invalid_id) continue;
-                tris[n] = blocks[k].triangle(l), boxes[n] = tris[n].bounds(), ids[n] = blocks[k].prim[l];
+                Triangle<float> t = blocks[k].triangle(l);
+                if (place) t = {m_.apply_point(t.p0), m_.apply_point(t.p1), m_.apply_point(t.p2)};
+                const Aabb<float> box = t.bounds();
+                if (!boxes_overlap(box, within)) continue;
+                tris[n] = t, boxes[n] = box, ids[n] = blocks[k].prim[l];
                 ++n;
             }
         return n;
@@ -168,8 +162,8 @@ private:
         Aabb<float> boxes_a[most], boxes_b[most];
         std::uint32_t ids_a[most], ids_b[most];
         const bool same = p.a == p.b;
-        const std::size_t na = gather(a_, p.a, ta, boxes_a, ids_a);
-        const std::size_t nb = same ? na : gather(a_, p.b, tb, boxes_b, ids_b);
+        const std::size_t na = gather(a_, p.a, false, aabb6(p.box_b), ta, boxes_a, ids_a);
+        const std::size_t nb = same ? na : gather(a_, p.b, false, aabb6(p.box_a), tb, boxes_b, ids_b);
         const Triangle<float>* other = same ? ta : tb;
         const Aabb<float>* other_boxes = same ? boxes_a : boxes_b;
         const std::uint32_t* other_ids = same ? ids_a : ids_b;
