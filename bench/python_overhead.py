@@ -29,10 +29,11 @@ sys.path.insert(0, str(REPO / "bench"))
 import embree_compare  # noqa: E402  (load_mesh, make_workloads: the protocol's camera and diffuse rays)
 
 
-def compile_library(out_dir: Path) -> ctypes.CDLL:
-    """bench/python_overhead.cpp as a shared library, with python/CMakeLists.txt's flags for the extension."""
+def compile_library(out_dir: Path, optimize: str = "-O3") -> ctypes.CDLL:
+    """bench/python_overhead.cpp as a shared library, with python/CMakeLists.txt's flags for the extension (the
+    test, which times nothing, asks for -O1: a third of the compile time)."""
     path = out_dir / "boxwood_overhead.so"
-    subprocess.run(["g++", "-std=c++20", "-O3", "-march=native", "-shared", "-fPIC", f"-I{REPO / 'include'}",
+    subprocess.run(["g++", "-std=c++20", optimize, "-march=native", "-shared", "-fPIC", f"-I{REPO / 'include'}",
                     str(REPO / "bench" / "python_overhead.cpp"), "-o", str(path), "-lpthread"], check=True)
     lib = ctypes.CDLL(str(path))
     ptr, size, i32 = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int

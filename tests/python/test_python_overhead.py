@@ -16,7 +16,7 @@ import python_overhead  # noqa: E402
 
 def test_python_overhead_rows_are_checked_and_a_disagreement_stops_it(tmp_path):
     V, F = load_shared("spot")  # skips when the shared scenes are absent locally, fails under CI
-    lib = python_overhead.compile_library(tmp_path)
+    lib = python_overhead.compile_library(tmp_path, optimize="-O1")
     rows = python_overhead.measure(lib, "spot", V, F, repeats=1, width=48, height=48)
     assert [(r["workload"], r["threads"]) for r in rows] == [("camera", 1), ("camera", 2), ("diffuse", 1),
                                                                ("diffuse", 2)]
