@@ -17,7 +17,6 @@ target_include_directories(boxwood INTERFACE
 option(BOXWOOD_BUILD_TESTS "Build boxwood's C++ tests" ${PROJECT_IS_TOP_LEVEL})
 option(BOXWOOD_BUILD_PYTHON "Build the Python extension (set by scikit-build-core)" OFF)
 set(BOXWOOD_SANITIZE "" CACHE STRING "Sanitizers for the tests, e.g. address,undefined or thread")
-set(BOXWOOD_NO_SANITIZE "" CACHE STRING "Checks taken back out of BOXWOOD_SANITIZE, e.g. null,alignment")
 
 # Installed package: find_package(boxwood) then link boxwood::boxwood.
 if(NOT BOXWOOD_BUILD_PYTHON)
@@ -38,9 +37,6 @@ target_compile_options(boxwood_dev_flags INTERFACE -Wall -Wextra -Wpedantic -Wsh
 if(BOXWOOD_SANITIZE)
     target_compile_options(boxwood_dev_flags INTERFACE -fsanitize=${BOXWOOD_SANITIZE} -fno-omit-frame-pointer -fno-sanitize-recover=all)
     target_link_options(boxwood_dev_flags INTERFACE -fsanitize=${BOXWOOD_SANITIZE})
-    if(BOXWOOD_NO_SANITIZE)
-        target_compile_options(boxwood_dev_flags INTERFACE -fno-sanitize=${BOXWOOD_NO_SANITIZE})
-    endif()
 else()
     target_compile_options(boxwood_dev_flags INTERFACE -march=native)
 endif()

@@ -13,11 +13,7 @@ echo "== C++ tests (ASan + UBSan) (at ${SECONDS}s)"
 # Sanitizer builds at -O1 with line tables only: a quarter of -O2 -g's compile time on the typed test suites,
 # and still fast enough to run.
 SAN_FLAGS=(-DCMAKE_BUILD_TYPE=RelWithDebInfo "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1")
-# UBSan without its null and alignment checks: together they were half the build's compile time (85 -> 46 s of
-# CPU on the packet tests), and what they catch still fails here: a null dereference is a SEGV that ASan reports
-# with its stack, and a misaligned vector load (every aligned SIMD load of the kernels) faults. Every other UBSan
-# check (signed overflow, shifts, bounds, float casts, enums and bools, pointer overflow, returns) stays.
-cmake -S . -B build/asan -G Ninja "${SAN_FLAGS[@]}" -DBOXWOOD_SANITIZE=address,undefined -DBOXWOOD_NO_SANITIZE=null,alignment >/dev/null
+cmake -S . -B build/asan -G Ninja "${SAN_FLAGS[@]}" -DBOXWOOD_SANITIZE=address,undefined >/dev/null
 cmake --build build/asan -j "$JOBS"
 ASAN_OPTIONS=detect_leaks=1 UBSAN_OPTIONS=print_stacktrace=1 \
     ctest --test-dir build/asan --output-on-failure -j "$JOBS" -E consumer_
