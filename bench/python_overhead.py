@@ -31,7 +31,7 @@ import embree_compare  # noqa: E402  (load_mesh, make_workloads: the protocol's 
 
 def compile_library(out_dir: Path, optimize: str = "-O3") -> ctypes.CDLL:
     """bench/python_overhead.cpp as a shared library, with python/CMakeLists.txt's flags for the extension (the
-    test, which times nothing, asks for -O1: a third of the compile time)."""
+    test, which times nothing, asks for -O1: 17 s of compiling against 38)."""
     path = out_dir / "boxwood_overhead.so"
     subprocess.run(["g++", "-std=c++20", optimize, "-march=native", "-shared", "-fPIC", f"-I{REPO / 'include'}",
                     str(REPO / "bench" / "python_overhead.cpp"), "-o", str(path), "-lpthread"], check=True)

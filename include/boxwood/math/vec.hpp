@@ -51,6 +51,12 @@ template <class T> constexpr Vec3<T> max(const Vec3<T>& a, const Vec3<T>& b) {
 }
 template <class T> Vec3<T> abs(const Vec3<T>& v) { return {std::abs(v.x), std::abs(v.y), std::abs(v.z)}; }
 
+namespace detail {
+// v in scalar type E (float to double: exact), for the predicates and estimates that work in a wider type.
+template <class E, class T>
+constexpr Vec3<E> widen_vec(const Vec3<T>& v) { return {E(v.x), E(v.y), E(v.z)}; }
+}  // namespace detail
+
 template <class T> constexpr std::size_t largest_axis(const Vec3<T>& v) {
     return v.x >= v.y ? (v.x >= v.z ? 0 : 2) : (v.y >= v.z ? 1 : 2);
 }

@@ -301,13 +301,12 @@ template <bool Distance, class T>
 [[nodiscard]] inline edge_type<T> plane_gap(const Triangle<T>& x, const Triangle<T>& y) {
     using E = edge_type<T>;
     constexpr E u = std::numeric_limits<E>::epsilon() / E(2);
-    auto widen = [](const Vec3<T>& p) { return Vec3<E>{E(p.x), E(p.y), E(p.z)}; };
     auto largest = [](const Vec3<E>& v) { return std::max({std::abs(v.x), std::abs(v.y), std::abs(v.z)}); };
-    const Vec3<E> o = widen(x.p0), e1 = widen(x.p1) - o, e2 = widen(x.p2) - o;
+    const Vec3<E> o = widen_vec<E>(x.p0), e1 = widen_vec<E>(x.p1) - o, e2 = widen_vec<E>(x.p2) - o;
     const Vec3<E> n = cross(e1, e2);
     const E scale = largest(e1) * largest(e2) * (E(64) * u), n2 = dot(n, n);
     if (!(n2 > scale * scale)) return E(0);  // no plane to speak of
-    const Vec3<E> d[3] = {widen(y.p0) - o, widen(y.p1) - o, widen(y.p2) - o};
+    const Vec3<E> d[3] = {widen_vec<E>(y.p0) - o, widen_vec<E>(y.p1) - o, widen_vec<E>(y.p2) - o};
     E above = std::numeric_limits<E>::infinity(), below = std::numeric_limits<E>::infinity();
     for (const Vec3<E>& v : d) {
         const E s = dot(n, v), err = scale * largest(v);

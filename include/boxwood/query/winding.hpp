@@ -84,9 +84,6 @@ struct WindingConfig {
 };
 
 namespace detail {
-template <class E, class T>
-constexpr Vec3<E> widen_vec(const Vec3<T>& v) { return {E(v.x), E(v.y), E(v.z)}; }
-
 // Whether this CPU runs the wide winding kernel (winding_wide_avx512).
 [[nodiscard]] inline bool wide_winding_runs() {
 #if BOXWOOD_X86
